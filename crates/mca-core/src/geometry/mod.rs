@@ -1,0 +1,7 @@
+//! Packings: lattices, jitter, contact areas and element volumes.
+
+pub mod closure;
+pub mod lattice;
+
+pub use closure::{build_geometry, BlockGeometry, GeometryError, GeometryReport};
+pub use lattice::{BlockPair, Lattice, LatticeBlock};

@@ -1,0 +1,3 @@
+//! Pair laws.
+
+pub mod elastic;

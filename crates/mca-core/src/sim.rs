@@ -1,0 +1,315 @@
+//! The simulation: state, materials, loading and the derived quantities that
+//! outputs and tests read.
+
+use crate::geometry::Lattice;
+use crate::law::elastic::SideParams;
+use crate::loading::{Cell, Driver, Group};
+use crate::material::{ElasticConstants, Material};
+use crate::math::Sym;
+use crate::specimen::Specimen;
+use crate::state::{Elements, Pairs};
+use crate::step::Workspace;
+use glam::DVec3;
+use serde::{Deserialize, Serialize};
+
+/// Space dimension of the model.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Dimension {
+    /// Three-dimensional.
+    Three,
+    /// Two-dimensional plane strain: motion in the xy plane, rotations about
+    /// z, and σ_zz carried as an element state variable (spec §1.9).
+    PlaneStrain,
+}
+
+impl Dimension {
+    /// Moment-of-inertia factor j in J = j m d² (sphere 1/10, disc 1/8).
+    pub fn inertia_factor(self) -> f64 {
+        match self {
+            Dimension::Three => 0.1,
+            Dimension::PlaneStrain => 0.125,
+        }
+    }
+}
+
+/// Errors in setting up a simulation.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum SimError {
+    /// The time-step factor is not below the stability limit.
+    #[error("time step factor {factor} is above the stability limit {limit:.3} for this material (Δt = κ d / C_p; use at most {limit:.3}, 0.1–0.2 recommended)")]
+    Unstable {
+        /// Requested κ.
+        factor: f64,
+        /// Its limit.
+        limit: f64,
+    },
+    /// The time-step factor is not positive.
+    #[error("time step factor {0} must be positive")]
+    NonPositiveFactor(f64),
+    /// An element's material index is out of range.
+    #[error("material index {0} out of range")]
+    Material(u16),
+}
+
+/// A running simulation.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Simulation {
+    /// 3D or plane strain.
+    pub dimension: Dimension,
+    /// Materials, indexed by `elements.material`.
+    pub materials: Vec<Material>,
+    /// Elements.
+    pub elements: Elements,
+    /// Pairs.
+    pub pairs: Pairs,
+    /// The periodic cell.
+    pub cell: Cell,
+    /// Named groups of elements.
+    pub groups: Vec<Group>,
+    /// Velocity drivers acting on groups.
+    pub drivers: Vec<Driver>,
+    /// Current time [s].
+    pub time: f64,
+    /// Steps completed.
+    pub steps: u64,
+    /// Time step [s].
+    pub dt: f64,
+    /// Viscous damping rate on velocities and spins [1/s] (0 in dynamic runs).
+    pub damping: f64,
+    #[serde(skip)]
+    pub(crate) ws: Workspace,
+}
+
+/// Stability limit of the time-step factor κ in Δt = κ d / C_p (spec F19):
+/// the uniform rotation mode has ω² = 4GΩ/J, so with J = j m d² the limit
+/// is κ = √j C_p/c_s; the translational modes cap it at 1.
+pub fn stability_limit(material: &Material, dimension: Dimension) -> f64 {
+    let j = dimension.inertia_factor();
+    (j.sqrt() * material.p_wave_speed() / material.shear_wave_speed()).min(1.0)
+}
+
+impl Simulation {
+    /// Build a simulation of `specimen`, element k taking material
+    /// `material_of[k]`, with time step Δt = κ d_min / max C_p.
+    pub fn new(
+        specimen: &Specimen,
+        materials: Vec<Material>,
+        material_of: Vec<u16>,
+        time_step_factor: f64,
+    ) -> Result<Simulation, SimError> {
+        let dimension = if specimen.spec.lattice.dimension() == 2 {
+            Dimension::PlaneStrain
+        } else {
+            Dimension::Three
+        };
+        if !(time_step_factor > 0.0) {
+            return Err(SimError::NonPositiveFactor(time_step_factor));
+        }
+        for &m in &material_of {
+            if m as usize >= materials.len() {
+                return Err(SimError::Material(m));
+            }
+        }
+        let limit = materials
+            .iter()
+            .map(|m| stability_limit(m, dimension))
+            .fold(f64::INFINITY, f64::min);
+        if time_step_factor > limit {
+            return Err(SimError::Unstable {
+                factor: time_step_factor,
+                limit,
+            });
+        }
+        let d = specimen.spec.element_size;
+        let n = specimen.positions.len();
+        let mut el = Elements {
+            pos: specimen.positions.clone(),
+            pos0: specimen.positions.clone(),
+            vel: vec![DVec3::ZERO; n],
+            omega: vec![DVec3::ZERO; n],
+            rot: vec![DVec3::ZERO; n],
+            force: vec![DVec3::ZERO; n],
+            torque: vec![DVec3::ZERO; n],
+            mass: vec![0.0; n],
+            inertia: vec![0.0; n],
+            size: vec![d; n],
+            volume: specimen.volumes.clone(),
+            stress: vec![Sym::ZERO; n],
+            material: material_of,
+        };
+        let jf = dimension.inertia_factor();
+        for k in 0..n {
+            let m = materials[el.material[k] as usize].density * el.volume[k];
+            el.mass[k] = m;
+            el.inertia[k] = jf * m * d * d;
+        }
+        let mut pairs = Pairs::default();
+        for b in &specimen.bonds {
+            pairs.push_bond(b.i, b.j, b.image, b.area, b.q_i, b.q_j, b.rvec);
+        }
+        let cmax = materials
+            .iter()
+            .map(|m| m.p_wave_speed())
+            .fold(0.0, f64::max);
+        let dt = time_step_factor * d / cmax;
+        let mut sim = Simulation {
+            dimension,
+            materials,
+            elements: el,
+            pairs,
+            cell: Cell::new(specimen.cell, specimen.spec.periodic),
+            groups: Vec::new(),
+            drivers: Vec::new(),
+            time: 0.0,
+            steps: 0,
+            dt,
+            damping: 0.0,
+            ws: Workspace::default(),
+        };
+        sim.ws.rebuild(&sim.elements, &sim.pairs, &sim.materials);
+        Ok(sim)
+    }
+
+    /// The lattice a specimen of this simulation would use by default.
+    pub fn default_lattice(dimension: Dimension) -> Lattice {
+        match dimension {
+            Dimension::Three => Lattice::Fcc,
+            Dimension::PlaneStrain => Lattice::Hexagonal,
+        }
+    }
+
+    /// Elastic constants of each material.
+    pub fn constants(&self) -> Vec<ElasticConstants> {
+        self.materials.iter().map(|m| m.elastic()).collect()
+    }
+
+    /// Side parameters of pair `p`.
+    pub fn side_params(&self, p: usize) -> SideParams {
+        let ci =
+            self.materials[self.elements.material[self.pairs.i[p] as usize] as usize].elastic();
+        let cj =
+            self.materials[self.elements.material[self.pairs.j[p] as usize] as usize].elastic();
+        SideParams {
+            g_i: ci.g,
+            g_j: cj.g,
+            d_i: ci.d,
+            d_j: cj.d,
+            q_i: self.pairs.q_i[p],
+            q_j: self.pairs.q_j[p],
+        }
+    }
+
+    /// Add a named group; returns its index.
+    pub fn add_group(&mut self, group: Group) -> usize {
+        self.groups.push(group);
+        self.groups.len() - 1
+    }
+
+    /// Index of the group called `name`.
+    pub fn group_index(&self, name: &str) -> Option<usize> {
+        self.groups.iter().position(|g| g.name == name)
+    }
+
+    /// Full velocity of element `k`, imposed flow included [m/s].
+    pub fn velocity(&self, k: usize) -> DVec3 {
+        let v = self.elements.vel[k];
+        if self.cell.has_flow() {
+            v + self.cell.gradient_at(self.time) * self.elements.pos[k]
+        } else {
+            v
+        }
+    }
+
+    /// Kinetic energy, translational (relative to the imposed flow) plus
+    /// rotational [J].
+    pub fn kinetic_energy(&self) -> f64 {
+        let e = &self.elements;
+        let mut s = 0.0;
+        for k in 0..e.len() {
+            s += 0.5 * e.mass[k] * e.vel[k].length_squared()
+                + 0.5 * e.inertia[k] * e.omega[k].length_squared();
+        }
+        s
+    }
+
+    /// Elastic energy stored in the pairs, Σ over sides of
+    /// ½ S q⁰ (σ ε + |τ|²/(2G)) [J] (spec §1.15 T6). Under the consistency
+    /// condition and a homogeneous strain it equals ½ σ:ε times the volume.
+    pub fn elastic_energy(&self) -> f64 {
+        let p = &self.pairs;
+        let consts = self.constants();
+        let mut s = 0.0;
+        for k in 0..p.len() {
+            let gi = consts[self.elements.material[p.i[k] as usize] as usize].g;
+            let gj = consts[self.elements.material[p.j[k] as usize] as usize].g;
+            s += 0.5
+                * p.area[k]
+                * (p.q_i[k]
+                    * (p.sigma_i[k] * p.eps_i[k] + p.tau_i[k].length_squared() / (2.0 * gi))
+                    + p.q_j[k]
+                        * (p.sigma_j[k] * p.eps_j[k] + p.tau_j[k].length_squared() / (2.0 * gj)));
+        }
+        s
+    }
+
+    /// Total linear momentum [kg·m/s] (relative to the imposed flow).
+    pub fn momentum(&self) -> DVec3 {
+        let e = &self.elements;
+        (0..e.len()).fold(DVec3::ZERO, |acc, k| acc + e.mass[k] * e.vel[k])
+    }
+
+    /// Total angular momentum about the origin, orbital plus spin [kg·m²/s].
+    pub fn angular_momentum(&self) -> DVec3 {
+        let e = &self.elements;
+        (0..e.len()).fold(DVec3::ZERO, |acc, k| {
+            acc + e.pos[k].cross(e.mass[k] * e.vel[k]) + e.inertia[k] * e.omega[k]
+        })
+    }
+
+    /// Volume-weighted average of the element stresses [Pa].
+    pub fn average_stress(&self) -> Sym {
+        let e = &self.elements;
+        let mut s = Sym::ZERO;
+        let mut v = 0.0;
+        for k in 0..e.len() {
+            s = s.add(&e.stress[k].scale(e.volume[k]));
+            v += e.volume[k];
+        }
+        s.scale(1.0 / v)
+    }
+
+    /// Force that the drivers of group `g` apply to it: minus the pair forces
+    /// on its elements [N].
+    pub fn reaction(&self, g: usize) -> DVec3 {
+        -self.groups[g]
+            .members
+            .iter()
+            .fold(DVec3::ZERO, |acc, &k| acc + self.elements.force[k as usize])
+    }
+
+    /// Mean position of group `g` [m].
+    pub fn group_position(&self, g: usize) -> DVec3 {
+        let m = &self.groups[g].members;
+        m.iter()
+            .fold(DVec3::ZERO, |acc, &k| acc + self.elements.pos[k as usize])
+            / m.len().max(1) as f64
+    }
+
+    /// Number of elements times steps so far.
+    pub fn element_steps(&self) -> u64 {
+        self.steps * self.elements.len() as u64
+    }
+
+    /// Stage timers of the steps so far.
+    pub fn timers(&self) -> &crate::step::StageTimers {
+        &self.ws.timers
+    }
+
+    /// Must be called after the pair or element arrays are changed from
+    /// outside the step (it rebuilds the incidence lists).
+    pub fn refresh(&mut self) {
+        self.ws
+            .rebuild(&self.elements, &self.pairs, &self.materials);
+    }
+}

@@ -1,0 +1,472 @@
+//! The time step.
+//!
+//! [`Simulation::step`] advances the state by Δt with velocity Verlet (F18),
+//! in this fixed order of stages:
+//!
+//! 1. **kick + loading**: half-step velocities, then the drivers' prescribed
+//!    velocities at t + Δt/2;
+//! 2. **drift**: positions (with the imposed homogeneous flow of a periodic
+//!    cell) and the cell box;
+//! 3. **pair kinematics and shear**: centre distance increment Δr (F4),
+//!    objective rotation of the stored tangential stresses (F7), contact-point
+//!    slip with the rotation terms (F5, F6), and the tangential split (F12);
+//! 4. **volumetric predictor**: each element's kinematic volumetric strain
+//!    increment and Δσ_mean ≈ K Δθ (F13b);
+//! 5. **normal predictor**: the normal split (F11) with that increment;
+//! 6. **mean corrector**: the Love mean of the trial stresses gives the
+//!    corrected Δσ_mean (F13c);
+//! 7. **normal corrector**: the normal split redone; pair tractions;
+//! 8. **element stresses, forces and torques**: Love average (F14), pair
+//!    forces (F15) and torques (F16) gathered through the incidence lists;
+//!    σ_zz of plane strain;
+//! 9. **kick + loading**: full-step velocities and the drivers at t + Δt.
+//!
+//! Every pair is updated once per stage in a parallel pass over pairs; every
+//! element then gathers its pairs' values in a fixed order through a CSR
+//! incidence list, so results are bit-identical for any number of threads.
+
+use crate::law::elastic::{normal_split, tangential_split, SideParams};
+use crate::material::{ElasticConstants, Material};
+use crate::math::{rotate_between, twist_about, Sym};
+use crate::sim::{Dimension, Simulation};
+use crate::state::{Elements, Pairs};
+use glam::DVec3;
+use rayon::prelude::*;
+use std::time::{Duration, Instant};
+
+const MIN_LEN: usize = 1024;
+
+/// Names of the timed stages, in order.
+pub const STAGE_NAMES: [&str; 6] = [
+    "kick+drift",
+    "pair kinematics",
+    "volumetric predictor",
+    "normal split",
+    "element gather",
+    "loading",
+];
+
+/// Wall time spent in each stage.
+#[derive(Clone, Debug, Default)]
+pub struct StageTimers {
+    /// Accumulated time per stage, in the order of [`STAGE_NAMES`].
+    pub total: [Duration; 6],
+}
+
+impl StageTimers {
+    fn add(&mut self, k: usize, since: &mut Instant) {
+        let now = Instant::now();
+        self.total[k] += now - *since;
+        *since = now;
+    }
+}
+
+/// Per-step scratch: never part of a checkpoint, rebuilt from the state.
+#[derive(Clone, Debug, Default)]
+pub struct Workspace {
+    /// Elastic constants per material.
+    consts: Vec<ElasticConstants>,
+    /// CSR incidence: start of each element's list.
+    inc_start: Vec<u32>,
+    /// CSR incidence: pair index × 2 + side (0 = i, 1 = j).
+    inc: Vec<u32>,
+    /// Δr per pair.
+    dr: Vec<f64>,
+    /// Current distance per pair.
+    r: Vec<f64>,
+    /// Current unit normal per pair.
+    n: Vec<DVec3>,
+    /// Trial normal stress per pair.
+    trial: Vec<f64>,
+    /// Traction σ_i n + τ_i per pair.
+    t_i: Vec<DVec3>,
+    /// Traction σ_j n + τ_j per pair.
+    t_j: Vec<DVec3>,
+    /// Mean-stress increment per element.
+    dm: Vec<f64>,
+    /// Stage timers.
+    pub timers: StageTimers,
+}
+
+impl Workspace {
+    /// Rebuild the incidence lists and size the scratch for the state.
+    pub fn rebuild(&mut self, el: &Elements, pairs: &Pairs, materials: &[Material]) {
+        let n = el.len();
+        let np = pairs.len();
+        self.consts = materials.iter().map(|m| m.elastic()).collect();
+        let mut count = vec![0u32; n + 1];
+        for p in 0..np {
+            count[pairs.i[p] as usize + 1] += 1;
+            count[pairs.j[p] as usize + 1] += 1;
+        }
+        for k in 0..n {
+            count[k + 1] += count[k];
+        }
+        let mut fill = count.clone();
+        let mut inc = vec![0u32; 2 * np];
+        for p in 0..np {
+            for (side, e) in [(0u32, pairs.i[p]), (1, pairs.j[p])] {
+                let slot = &mut fill[e as usize];
+                inc[*slot as usize] = 2 * p as u32 + side;
+                *slot += 1;
+            }
+        }
+        self.inc_start = count;
+        self.inc = inc;
+        self.dr = vec![0.0; np];
+        self.r = pairs.rvec.iter().map(|v| v.length()).collect();
+        self.n = pairs.rvec.iter().map(|v| v.normalize()).collect();
+        self.trial = vec![0.0; np];
+        self.t_i = vec![DVec3::ZERO; np];
+        self.t_j = vec![DVec3::ZERO; np];
+        self.dm = vec![0.0; n];
+    }
+
+    fn is_stale(&self, el: &Elements, pairs: &Pairs) -> bool {
+        self.inc_start.len() != el.len() + 1 || self.dr.len() != pairs.len()
+    }
+}
+
+#[inline(always)]
+fn side_params(consts: &[ElasticConstants], mi: u16, mj: u16, q_i: f64, q_j: f64) -> SideParams {
+    let (a, b) = (&consts[mi as usize], &consts[mj as usize]);
+    SideParams {
+        g_i: a.g,
+        g_j: b.g,
+        d_i: a.d,
+        d_j: b.d,
+        q_i,
+        q_j,
+    }
+}
+
+impl Simulation {
+    /// Advance by one time step (see the module documentation for the stages).
+    pub fn step(&mut self) {
+        if self.ws.is_stale(&self.elements, &self.pairs) {
+            self.refresh();
+        }
+        let mut clock = Instant::now();
+        let dt = self.dt;
+        let t_half = self.time + 0.5 * dt;
+        self.half_kick();
+        self.apply_drivers(t_half);
+        if self.cell.stress_control.iter().any(|c| c.is_some()) {
+            let s = self.average_stress();
+            self.cell.update_control(&s);
+        }
+        self.ws.timers.add(5, &mut clock);
+        self.drift(t_half);
+        self.ws.timers.add(0, &mut clock);
+        self.pair_kinematics();
+        self.ws.timers.add(1, &mut clock);
+        self.volumetric_predictor();
+        self.ws.timers.add(2, &mut clock);
+        self.normal_predictor();
+        self.mean_corrector();
+        self.normal_corrector();
+        self.ws.timers.add(3, &mut clock);
+        self.gather_stress_force();
+        self.ws.timers.add(4, &mut clock);
+        self.time += dt;
+        self.steps += 1;
+        self.half_kick();
+        self.apply_drivers(self.time);
+        self.ws.timers.add(0, &mut clock);
+    }
+
+    /// Half a kick of the velocities and spins with the current forces,
+    /// with viscous damping if set.
+    fn half_kick(&mut self) {
+        let h = 0.5 * self.dt;
+        let c = self.damping;
+        let e = &mut self.elements;
+        let keep = 1.0 / (1.0 + c * h);
+        (
+            e.vel.par_iter_mut(),
+            e.omega.par_iter_mut(),
+            e.force.par_iter(),
+            e.torque.par_iter(),
+            e.mass.par_iter(),
+            e.inertia.par_iter(),
+        )
+            .into_par_iter()
+            .with_min_len(MIN_LEN)
+            .for_each(|(v, w, f, m, mass, j)| {
+                *v = (*v + h / mass * *f) * keep;
+                *w = (*w + h / j * *m) * keep;
+            });
+    }
+
+    /// Overwrite the prescribed velocity components of driven groups.
+    fn apply_drivers(&mut self, t: f64) {
+        for d in &self.drivers {
+            if !d.active(t) {
+                continue;
+            }
+            let v = d.velocity_at(t);
+            for &k in &self.groups[d.group].members {
+                let k = k as usize;
+                for (a, c) in v.iter().enumerate() {
+                    if let Some(c) = c {
+                        self.elements.vel[k][a] = *c;
+                    }
+                }
+                if d.fix_rotation {
+                    self.elements.omega[k] = DVec3::ZERO;
+                }
+            }
+        }
+    }
+
+    /// Positions, rotations and the cell box over one step.
+    fn drift(&mut self, t_half: f64) {
+        let dt = self.dt;
+        let l = self.cell.gradient_at(t_half);
+        let flow = self.cell.has_flow();
+        let e = &mut self.elements;
+        let plane = self.dimension == Dimension::PlaneStrain;
+        (
+            e.pos.par_iter_mut(),
+            e.rot.par_iter_mut(),
+            e.vel.par_iter_mut(),
+            e.omega.par_iter_mut(),
+        )
+            .into_par_iter()
+            .with_min_len(MIN_LEN)
+            .for_each(|(x, th, v, w)| {
+                if plane {
+                    v.z = 0.0;
+                    w.x = 0.0;
+                    w.y = 0.0;
+                }
+                let adv = if flow { l * *x } else { DVec3::ZERO };
+                *x += dt * (*v + adv);
+                *th += dt * *w;
+            });
+        if flow {
+            self.cell.h += dt * (l * self.cell.h);
+        }
+    }
+
+    /// Stage 3: pair kinematics, objective rotation and the tangential law.
+    fn pair_kinematics(&mut self) {
+        let dt = self.dt;
+        let e = &self.elements;
+        let (pos, omega, mat) = (&e.pos, &e.omega, &e.material);
+        let cell = &self.cell;
+        let consts = &self.ws.consts;
+        let p = &mut self.pairs;
+        let (pi, pj, img, qi, qj) = (&p.i, &p.j, &p.image, &p.q_i, &p.q_j);
+        (
+            p.tau_i.par_iter_mut(),
+            p.tau_j.par_iter_mut(),
+            p.rvec.par_iter_mut(),
+            self.ws.dr.par_iter_mut(),
+            self.ws.r.par_iter_mut(),
+            self.ws.n.par_iter_mut(),
+        )
+            .into_par_iter()
+            .with_min_len(MIN_LEN)
+            .enumerate()
+            .for_each(|(k, (ti, tj, rv, dr, r, n))| {
+                let (i, j) = (pi[k] as usize, pj[k] as usize);
+                let im = img[k];
+                let mut rnew = pos[j] - pos[i];
+                if im != [0, 0, 0] {
+                    rnew += cell.image_offset(im);
+                }
+                let rold = *rv;
+                let r_new = rnew.length();
+                let r_old = rold.length();
+                let n_new = rnew / r_new;
+                let n_old = rold / r_old;
+                // F7: carry the stored shear with the pair's rotation, then
+                // the mean twist about the new normal.
+                let phi = 0.5 * (omega[i] + omega[j]).dot(n_new) * dt;
+                let mut a = twist_about(rotate_between(*ti, n_old, n_new), n_new, phi);
+                let mut b = twist_about(rotate_between(*tj, n_old, n_new), n_new, phi);
+                a -= a.dot(n_new) * n_new;
+                b -= b.dot(n_new) * n_new;
+                // F5/F6: slip of the contact point, with the contact-point
+                // distances scaled to the current length.
+                let (q_i, q_j) = (qi[k], qj[k]);
+                let r0 = q_i + q_j;
+                let rmid = 0.5 * (rold + rnew);
+                let lm = rmid.length();
+                let scale = lm / r0;
+                let rot = (scale * dt) * (q_i * omega[i] + q_j * omega[j]).cross(rmid / lm);
+                let du = rnew - rold - rot;
+                let dl = du - du.dot(n_new) * n_new;
+                let sp = side_params(consts, mat[i], mat[j], q_i, q_j);
+                let (a, b) = tangential_split(a, b, dl, &sp);
+                *ti = a;
+                *tj = b;
+                *rv = rnew;
+                *dr = r_new - r_old;
+                *r = r_new;
+                *n = n_new;
+            });
+    }
+
+    /// Stage 4 (F13b): Δσ_mean ≈ K Δθ, Δθ_i = Σ_j S q⁰_ij Δr / (r⁰ Ω_i).
+    fn volumetric_predictor(&mut self) {
+        let e = &self.elements;
+        let p = &self.pairs;
+        let ws = &mut self.ws;
+        let (start, inc, dr, consts) = (&ws.inc_start, &ws.inc, &ws.dr, &ws.consts);
+        ws.dm
+            .par_iter_mut()
+            .with_min_len(MIN_LEN)
+            .enumerate()
+            .for_each(|(k, dm)| {
+                let mut s = 0.0;
+                for &c in &inc[start[k] as usize..start[k + 1] as usize] {
+                    let q = (c >> 1) as usize;
+                    let qs = if c & 1 == 0 { p.q_i[q] } else { p.q_j[q] };
+                    s += p.area[q] * qs * dr[q] / (p.q_i[q] + p.q_j[q]);
+                }
+                *dm = consts[e.material[k] as usize].k * s / e.volume[k];
+            });
+    }
+
+    /// Stage 5: trial normal stresses from the predicted mean increments.
+    fn normal_predictor(&mut self) {
+        let mat = &self.elements.material;
+        let p = &self.pairs;
+        let ws = &mut self.ws;
+        let (dr, dm, consts) = (&ws.dr, &ws.dm, &ws.consts);
+        ws.trial
+            .par_iter_mut()
+            .with_min_len(MIN_LEN)
+            .enumerate()
+            .for_each(|(k, tr)| {
+                let (i, j) = (p.i[k] as usize, p.j[k] as usize);
+                let sp = side_params(consts, mat[i], mat[j], p.q_i[k], p.q_j[k]);
+                *tr = normal_split(p.sigma_i[k], p.sigma_j[k], dr[k], dm[i], dm[j], &sp).sigma;
+            });
+    }
+
+    /// Stage 6 (F13c): Δσ_mean = (Love mean of the trial stresses) − σ_mean(n).
+    fn mean_corrector(&mut self) {
+        let e = &self.elements;
+        let p = &self.pairs;
+        let plane = self.dimension == Dimension::PlaneStrain;
+        let ws = &mut self.ws;
+        let (start, inc, trial, r, consts) = (&ws.inc_start, &ws.inc, &ws.trial, &ws.r, &ws.consts);
+        ws.dm
+            .par_iter_mut()
+            .with_min_len(MIN_LEN)
+            .enumerate()
+            .for_each(|(k, dm)| {
+                let mut s = 0.0;
+                for &c in &inc[start[k] as usize..start[k + 1] as usize] {
+                    let q = (c >> 1) as usize;
+                    let qs = if c & 1 == 0 { p.q_i[q] } else { p.q_j[q] };
+                    let qc = qs * r[q] / (p.q_i[q] + p.q_j[q]);
+                    s += qc * p.area[q] * trial[q];
+                }
+                let tr = s / e.volume[k];
+                let old = &e.stress[k];
+                let m_trial = if plane {
+                    let nu = consts[e.material[k] as usize].nu;
+                    let tr2 = old.0[0] + old.0[1];
+                    (tr + old.0[2] + nu * (tr - tr2)) / 3.0
+                } else {
+                    tr / 3.0
+                };
+                *dm = m_trial - old.mean();
+            });
+    }
+
+    /// Stage 7: the final normal split; pair tractions of both sides.
+    fn normal_corrector(&mut self) {
+        let mat = &self.elements.material;
+        let p = &mut self.pairs;
+        let ws = &mut self.ws;
+        let (dr, dm, n, consts) = (&ws.dr, &ws.dm, &ws.n, &ws.consts);
+        let (pi, pj, qi, qj, taui, tauj) = (&p.i, &p.j, &p.q_i, &p.q_j, &p.tau_i, &p.tau_j);
+        (
+            p.sigma_i.par_iter_mut(),
+            p.sigma_j.par_iter_mut(),
+            p.eps_i.par_iter_mut(),
+            p.eps_j.par_iter_mut(),
+            ws.t_i.par_iter_mut(),
+            ws.t_j.par_iter_mut(),
+        )
+            .into_par_iter()
+            .with_min_len(MIN_LEN)
+            .enumerate()
+            .for_each(|(k, (si, sj, ei, ej, ti, tj))| {
+                let (i, j) = (pi[k] as usize, pj[k] as usize);
+                let sp = side_params(consts, mat[i], mat[j], qi[k], qj[k]);
+                let s = normal_split(*si, *sj, dr[k], dm[i], dm[j], &sp);
+                *si = s.sigma;
+                *sj = s.sigma;
+                *ei += s.de_i;
+                *ej += s.de_j;
+                *ti = s.sigma * n[k] + taui[k];
+                *tj = s.sigma * n[k] + tauj[k];
+            });
+    }
+
+    /// Stage 8: Love stresses, forces and torques; σ_zz in plane strain.
+    fn gather_stress_force(&mut self) {
+        let plane = self.dimension == Dimension::PlaneStrain;
+        let p = &self.pairs;
+        let ws = &self.ws;
+        let (start, inc, r, n, t_i, t_j, consts) = (
+            &ws.inc_start,
+            &ws.inc,
+            &ws.r,
+            &ws.n,
+            &ws.t_i,
+            &ws.t_j,
+            &ws.consts,
+        );
+        let e = &mut self.elements;
+        let (vol, mat) = (&e.volume, &e.material);
+        (
+            e.stress.par_iter_mut(),
+            e.force.par_iter_mut(),
+            e.torque.par_iter_mut(),
+        )
+            .into_par_iter()
+            .with_min_len(MIN_LEN)
+            .enumerate()
+            .for_each(|(k, (st, f, m))| {
+                let mut love = Sym::ZERO;
+                let mut force = DVec3::ZERO;
+                let mut torque = DVec3::ZERO;
+                for &c in &inc[start[k] as usize..start[k + 1] as usize] {
+                    let q = (c >> 1) as usize;
+                    let side_j = c & 1 == 1;
+                    let (qs, ts) = if side_j {
+                        (p.q_j[q], t_j[q])
+                    } else {
+                        (p.q_i[q], t_i[q])
+                    };
+                    let s = p.area[q];
+                    let nn = n[q];
+                    let qc = qs * r[q] / (p.q_i[q] + p.q_j[q]);
+                    // Force on i is S (σ̄ n + τ̄); on j its opposite.
+                    let fp = (0.5 * s) * (t_i[q] + t_j[q]);
+                    force += if side_j { -fp } else { fp };
+                    torque += qc * nn.cross(fp);
+                    love = love.add(&Sym::sym_outer(nn, ts).scale(qc * s));
+                }
+                let mut sig = love.scale(1.0 / vol[k]);
+                if plane {
+                    let nu = consts[mat[k] as usize].nu;
+                    let tr_old = st.0[0] + st.0[1];
+                    sig.0[2] = st.0[2] + nu * (sig.0[0] + sig.0[1] - tr_old);
+                    force.z = 0.0;
+                    torque.x = 0.0;
+                    torque.y = 0.0;
+                }
+                *st = sig;
+                *f = force;
+                *m = torque;
+            });
+    }
+}

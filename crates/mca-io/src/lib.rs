@@ -1,0 +1,9 @@
+//! # mca-io
+//!
+//! The boundary of mca: scenario files and units, and the output formats
+//! (VTU/PVD for ParaView, CSV, JSON). Everything inside is SI `f64`; units
+//! are parsed here and nowhere else.
+
+pub mod atomic;
+pub mod units;
+pub mod vtu;
