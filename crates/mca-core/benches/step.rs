@@ -1,1 +1,56 @@
-fn main() {}
+//! Element-steps per second of the elastic law on a 100 000-element fcc box,
+//! with 1 and 2 threads. Run with `cargo bench -p mca-core`.
+
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use glam::DVec3;
+use mca_core::{Lattice, Material, Shape, Simulation, Specimen, SpecimenSpec};
+
+/// A bonded fcc box of about `n` elements with a small random velocity field.
+pub fn fcc_box(n: usize) -> Simulation {
+    let d = 1e-3;
+    // fcc holds √2 elements per d³.
+    let side = (n as f64 / 2f64.sqrt()).cbrt() * d;
+    let spec = Specimen::build(&SpecimenSpec {
+        lattice: Lattice::Fcc,
+        element_size: d,
+        shape: Shape::Box {
+            size: DVec3::splat(side),
+        },
+        jitter: 0.0,
+        seed: 1,
+        periodic: [false; 3],
+    })
+    .unwrap();
+    let mat = Material {
+        name: "concrete".into(),
+        density: 2400.0,
+        youngs_modulus: 30e9,
+        poisson_ratio: 0.2,
+    };
+    let n = spec.positions.len();
+    let mut sim = Simulation::new(&spec, vec![mat], vec![0; n], 0.15).unwrap();
+    for (k, v) in sim.elements.vel.iter_mut().enumerate() {
+        *v = DVec3::new((k as f64 * 0.37).sin(), (k as f64 * 0.91).cos(), 0.0) * 0.1;
+    }
+    sim
+}
+
+fn elastic(c: &mut Criterion) {
+    let mut group = c.benchmark_group("elastic_fcc_100k");
+    group.sample_size(10);
+    for threads in [1usize, 2] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let mut sim = fcc_box(100_000);
+        group.throughput(Throughput::Elements(sim.elements.len() as u64));
+        group.bench_function(format!("threads_{threads}"), |b| {
+            b.iter(|| pool.install(|| sim.step()))
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, elastic);
+criterion_main!(benches);

@@ -190,14 +190,7 @@ impl Simulation {
             self.materials[self.elements.material[self.pairs.i[p] as usize] as usize].elastic();
         let cj =
             self.materials[self.elements.material[self.pairs.j[p] as usize] as usize].elastic();
-        SideParams {
-            g_i: ci.g,
-            g_j: cj.g,
-            d_i: ci.d,
-            d_j: cj.d,
-            q_i: self.pairs.q_i[p],
-            q_j: self.pairs.q_j[p],
-        }
+        SideParams::new(ci.g, cj.g, ci.d, cj.d, self.pairs.q_i[p], self.pairs.q_j[p])
     }
 
     /// Add a named group; returns its index.

@@ -27,7 +27,7 @@
 
 use crate::law::elastic::{normal_split, tangential_split, SideParams};
 use crate::material::{ElasticConstants, Material};
-use crate::math::{rotate_between, twist_about, Sym};
+use crate::math::Sym;
 use crate::sim::{Dimension, Simulation};
 use crate::state::{Elements, Pairs};
 use glam::DVec3;
@@ -84,6 +84,12 @@ pub struct Workspace {
     t_j: Vec<DVec3>,
     /// Mean-stress increment per element.
     dm: Vec<f64>,
+    /// 1 / (G_i q⁰_ji + G_j q⁰_ij) per pair, the denominator of the splits.
+    inv_den: Vec<f64>,
+    /// S q⁰_ij / r⁰ per pair: side i's weight in the volumetric and Love sums.
+    w_i: Vec<f64>,
+    /// S q⁰_ji / r⁰ per pair.
+    w_j: Vec<f64>,
     /// Stage timers.
     pub timers: StageTimers,
 }
@@ -120,6 +126,20 @@ impl Workspace {
         self.t_i = vec![DVec3::ZERO; np];
         self.t_j = vec![DVec3::ZERO; np];
         self.dm = vec![0.0; n];
+        self.inv_den = (0..np)
+            .map(|p| {
+                let a = &self.consts[el.material[pairs.i[p] as usize] as usize];
+                let b = &self.consts[el.material[pairs.j[p] as usize] as usize];
+                1.0 / (a.g * pairs.q_j[p] + b.g * pairs.q_i[p])
+            })
+            .collect();
+        let r0 = |p: usize| pairs.q_i[p] + pairs.q_j[p];
+        self.w_i = (0..np)
+            .map(|p| pairs.area[p] * pairs.q_i[p] / r0(p))
+            .collect();
+        self.w_j = (0..np)
+            .map(|p| pairs.area[p] * pairs.q_j[p] / r0(p))
+            .collect();
     }
 
     fn is_stale(&self, el: &Elements, pairs: &Pairs) -> bool {
@@ -128,7 +148,14 @@ impl Workspace {
 }
 
 #[inline(always)]
-fn side_params(consts: &[ElasticConstants], mi: u16, mj: u16, q_i: f64, q_j: f64) -> SideParams {
+fn side_params(
+    consts: &[ElasticConstants],
+    mi: u16,
+    mj: u16,
+    q_i: f64,
+    q_j: f64,
+    inv_den: f64,
+) -> SideParams {
     let (a, b) = (&consts[mi as usize], &consts[mj as usize]);
     SideParams {
         g_i: a.g,
@@ -137,6 +164,7 @@ fn side_params(consts: &[ElasticConstants], mi: u16, mj: u16, q_i: f64, q_j: f64
         d_j: b.d,
         q_i,
         q_j,
+        inv_den,
     }
 }
 
@@ -255,16 +283,17 @@ impl Simulation {
         let e = &self.elements;
         let (pos, omega, mat) = (&e.pos, &e.omega, &e.material);
         let cell = &self.cell;
-        let consts = &self.ws.consts;
+        let ws = &mut self.ws;
+        let (consts, inv_den) = (&ws.consts, &ws.inv_den);
         let p = &mut self.pairs;
         let (pi, pj, img, qi, qj) = (&p.i, &p.j, &p.image, &p.q_i, &p.q_j);
         (
             p.tau_i.par_iter_mut(),
             p.tau_j.par_iter_mut(),
             p.rvec.par_iter_mut(),
-            self.ws.dr.par_iter_mut(),
-            self.ws.r.par_iter_mut(),
-            self.ws.n.par_iter_mut(),
+            ws.dr.par_iter_mut(),
+            ws.r.par_iter_mut(),
+            ws.n.par_iter_mut(),
         )
             .into_par_iter()
             .with_min_len(MIN_LEN)
@@ -279,26 +308,32 @@ impl Simulation {
                 let rold = *rv;
                 let r_new = rnew.length();
                 let r_old = rold.length();
-                let n_new = rnew / r_new;
-                let n_old = rold / r_old;
-                // F7: carry the stored shear with the pair's rotation, then
-                // the mean twist about the new normal.
+                let n_new = rnew * (1.0 / r_new);
+                let n_old = rold * (1.0 / r_old);
+                // F7: carry the stored shear with the pair's rotation (one
+                // rotation for both sides), then the mean twist about the new
+                // normal, then drop any normal residue.
+                let kx = n_old.cross(n_new);
+                let c = n_old.dot(n_new);
+                let kc = kx * (1.0 / (1.0 + c));
                 let phi = 0.5 * (omega[i] + omega[j]).dot(n_new) * dt;
-                let mut a = twist_about(rotate_between(*ti, n_old, n_new), n_new, phi);
-                let mut b = twist_about(rotate_between(*tj, n_old, n_new), n_new, phi);
-                a -= a.dot(n_new) * n_new;
-                b -= b.dot(n_new) * n_new;
-                // F5/F6: slip of the contact point, with the contact-point
-                // distances scaled to the current length.
+                let p2 = phi * phi;
+                let (cp, sp_) = (1.0 - 0.5 * p2, phi * (1.0 - p2 / 6.0));
+                let carry = |t: DVec3| -> DVec3 {
+                    let a = c * t + kx.cross(t) + kc * kx.dot(t);
+                    let b = cp * a + sp_ * n_new.cross(a);
+                    b - b.dot(n_new) * n_new
+                };
+                let (a, b) = (carry(*ti), carry(*tj));
+                // F5/F6: slip of the contact point. The contact-point
+                // distances scale with the current length, so the rotation
+                // term is dt (q_i ω_i + q_j ω_j) × r_mid / r⁰.
                 let (q_i, q_j) = (qi[k], qj[k]);
-                let r0 = q_i + q_j;
                 let rmid = 0.5 * (rold + rnew);
-                let lm = rmid.length();
-                let scale = lm / r0;
-                let rot = (scale * dt) * (q_i * omega[i] + q_j * omega[j]).cross(rmid / lm);
+                let rot = (dt / (q_i + q_j)) * (q_i * omega[i] + q_j * omega[j]).cross(rmid);
                 let du = rnew - rold - rot;
                 let dl = du - du.dot(n_new) * n_new;
-                let sp = side_params(consts, mat[i], mat[j], q_i, q_j);
+                let sp = side_params(consts, mat[i], mat[j], q_i, q_j, inv_den[k]);
                 let (a, b) = tangential_split(a, b, dl, &sp);
                 *ti = a;
                 *tj = b;
@@ -312,9 +347,9 @@ impl Simulation {
     /// Stage 4 (F13b): Δσ_mean ≈ K Δθ, Δθ_i = Σ_j S q⁰_ij Δr / (r⁰ Ω_i).
     fn volumetric_predictor(&mut self) {
         let e = &self.elements;
-        let p = &self.pairs;
         let ws = &mut self.ws;
         let (start, inc, dr, consts) = (&ws.inc_start, &ws.inc, &ws.dr, &ws.consts);
+        let (w_i, w_j) = (&ws.w_i, &ws.w_j);
         ws.dm
             .par_iter_mut()
             .with_min_len(MIN_LEN)
@@ -323,8 +358,8 @@ impl Simulation {
                 let mut s = 0.0;
                 for &c in &inc[start[k] as usize..start[k + 1] as usize] {
                     let q = (c >> 1) as usize;
-                    let qs = if c & 1 == 0 { p.q_i[q] } else { p.q_j[q] };
-                    s += p.area[q] * qs * dr[q] / (p.q_i[q] + p.q_j[q]);
+                    let w = if c & 1 == 0 { w_i[q] } else { w_j[q] };
+                    s += w * dr[q];
                 }
                 *dm = consts[e.material[k] as usize].k * s / e.volume[k];
             });
@@ -335,14 +370,14 @@ impl Simulation {
         let mat = &self.elements.material;
         let p = &self.pairs;
         let ws = &mut self.ws;
-        let (dr, dm, consts) = (&ws.dr, &ws.dm, &ws.consts);
+        let (dr, dm, consts, inv_den) = (&ws.dr, &ws.dm, &ws.consts, &ws.inv_den);
         ws.trial
             .par_iter_mut()
             .with_min_len(MIN_LEN)
             .enumerate()
             .for_each(|(k, tr)| {
                 let (i, j) = (p.i[k] as usize, p.j[k] as usize);
-                let sp = side_params(consts, mat[i], mat[j], p.q_i[k], p.q_j[k]);
+                let sp = side_params(consts, mat[i], mat[j], p.q_i[k], p.q_j[k], inv_den[k]);
                 *tr = normal_split(p.sigma_i[k], p.sigma_j[k], dr[k], dm[i], dm[j], &sp).sigma;
             });
     }
@@ -354,6 +389,7 @@ impl Simulation {
         let plane = self.dimension == Dimension::PlaneStrain;
         let ws = &mut self.ws;
         let (start, inc, trial, r, consts) = (&ws.inc_start, &ws.inc, &ws.trial, &ws.r, &ws.consts);
+        let (w_i, w_j) = (&ws.w_i, &ws.w_j);
         ws.dm
             .par_iter_mut()
             .with_min_len(MIN_LEN)
@@ -362,9 +398,9 @@ impl Simulation {
                 let mut s = 0.0;
                 for &c in &inc[start[k] as usize..start[k + 1] as usize] {
                     let q = (c >> 1) as usize;
-                    let qs = if c & 1 == 0 { p.q_i[q] } else { p.q_j[q] };
-                    let qc = qs * r[q] / (p.q_i[q] + p.q_j[q]);
-                    s += qc * p.area[q] * trial[q];
+                    // q_current S = (S q⁰/r⁰) r.
+                    let w = if c & 1 == 0 { w_i[q] } else { w_j[q] };
+                    s += w * r[q] * trial[q];
                 }
                 let tr = s / e.volume[k];
                 let old = &e.stress[k];
@@ -384,7 +420,7 @@ impl Simulation {
         let mat = &self.elements.material;
         let p = &mut self.pairs;
         let ws = &mut self.ws;
-        let (dr, dm, n, consts) = (&ws.dr, &ws.dm, &ws.n, &ws.consts);
+        let (dr, dm, n, consts, inv_den) = (&ws.dr, &ws.dm, &ws.n, &ws.consts, &ws.inv_den);
         let (pi, pj, qi, qj, taui, tauj) = (&p.i, &p.j, &p.q_i, &p.q_j, &p.tau_i, &p.tau_j);
         (
             p.sigma_i.par_iter_mut(),
@@ -399,7 +435,7 @@ impl Simulation {
             .enumerate()
             .for_each(|(k, (si, sj, ei, ej, ti, tj))| {
                 let (i, j) = (pi[k] as usize, pj[k] as usize);
-                let sp = side_params(consts, mat[i], mat[j], qi[k], qj[k]);
+                let sp = side_params(consts, mat[i], mat[j], qi[k], qj[k], inv_den[k]);
                 let s = normal_split(*si, *sj, dr[k], dm[i], dm[j], &sp);
                 *si = s.sigma;
                 *sj = s.sigma;
@@ -424,6 +460,7 @@ impl Simulation {
             &ws.t_j,
             &ws.consts,
         );
+        let (w_i, w_j) = (&ws.w_i, &ws.w_j);
         let e = &mut self.elements;
         let (vol, mat) = (&e.volume, &e.material);
         (
@@ -441,19 +478,20 @@ impl Simulation {
                 for &c in &inc[start[k] as usize..start[k + 1] as usize] {
                     let q = (c >> 1) as usize;
                     let side_j = c & 1 == 1;
-                    let (qs, ts) = if side_j {
-                        (p.q_j[q], t_j[q])
+                    let (w, ts) = if side_j {
+                        (w_j[q], t_j[q])
                     } else {
-                        (p.q_i[q], t_i[q])
+                        (w_i[q], t_i[q])
                     };
                     let s = p.area[q];
                     let nn = n[q];
-                    let qc = qs * r[q] / (p.q_i[q] + p.q_j[q]);
+                    // Current contact-point distance times area: w r.
+                    let qcs = w * r[q];
                     // Force on i is S (σ̄ n + τ̄); on j its opposite.
                     let fp = (0.5 * s) * (t_i[q] + t_j[q]);
                     force += if side_j { -fp } else { fp };
-                    torque += qc * nn.cross(fp);
-                    love = love.add(&Sym::sym_outer(nn, ts).scale(qc * s));
+                    torque += (qcs / s) * nn.cross(fp);
+                    love = love.add(&Sym::sym_outer(nn, ts).scale(qcs));
                 }
                 let mut sig = love.scale(1.0 / vol[k]);
                 if plane {

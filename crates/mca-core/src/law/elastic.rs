@@ -27,6 +27,23 @@ pub struct SideParams {
     pub q_i: f64,
     /// q⁰_ji [m].
     pub q_j: f64,
+    /// 1 / (G_i q_j + G_j q_i), precomputed [1/(Pa·m)].
+    pub inv_den: f64,
+}
+
+impl SideParams {
+    /// Parameters of a pair, computing the split denominator.
+    pub fn new(g_i: f64, g_j: f64, d_i: f64, d_j: f64, q_i: f64, q_j: f64) -> SideParams {
+        SideParams {
+            g_i,
+            g_j,
+            d_i,
+            d_j,
+            q_i,
+            q_j,
+            inv_den: 1.0 / (g_i * q_j + g_j * q_i),
+        }
+    }
 }
 
 /// Result of the normal split (F11).
@@ -53,10 +70,9 @@ pub fn normal_split(
     dm_j: f64,
     p: &SideParams,
 ) -> NormalSplit {
-    let den = p.g_i * p.q_j + p.g_j * p.q_i;
     let x = (s_j - s_i) + p.d_j * dm_j - p.d_i * dm_i;
-    let de_i = (p.g_j * dr + 0.5 * p.q_j * x) / den;
-    let de_j = (p.g_i * dr - 0.5 * p.q_i * x) / den;
+    let de_i = (p.g_j * dr + 0.5 * p.q_j * x) * p.inv_den;
+    let de_j = (p.g_i * dr - 0.5 * p.q_i * x) * p.inv_den;
     let sigma = s_i + 2.0 * p.g_i * de_i + p.d_i * dm_i;
     NormalSplit { de_i, de_j, sigma }
 }
@@ -65,9 +81,8 @@ pub fn normal_split(
 /// return the two sides' new tangential stresses.
 #[inline(always)]
 pub fn tangential_split(t_i: DVec3, t_j: DVec3, dl: DVec3, p: &SideParams) -> (DVec3, DVec3) {
-    let den = p.g_i * p.q_j + p.g_j * p.q_i;
-    let dg_i = (p.g_j * dl + 0.5 * p.q_j * (t_j - t_i)) / den;
-    let dg_j = (p.g_i * dl + 0.5 * p.q_i * (t_i - t_j)) / den;
+    let dg_i = (p.g_j * dl + 0.5 * p.q_j * (t_j - t_i)) * p.inv_den;
+    let dg_j = (p.g_i * dl + 0.5 * p.q_i * (t_i - t_j)) * p.inv_den;
     (t_i + 2.0 * p.g_i * dg_i, t_j + 2.0 * p.g_j * dg_j)
 }
 
@@ -76,14 +91,7 @@ mod tests {
     use super::*;
 
     fn params(gi: f64, gj: f64, qi: f64, qj: f64) -> SideParams {
-        SideParams {
-            g_i: gi,
-            g_j: gj,
-            d_i: 0.5,
-            d_j: 0.3,
-            q_i: qi,
-            q_j: qj,
-        }
+        SideParams::new(gi, gj, 0.5, 0.3, qi, qj)
     }
 
     #[test]
@@ -98,11 +106,7 @@ mod tests {
 
     #[test]
     fn identical_elements_take_the_average_strain() {
-        let p = SideParams {
-            d_i: 0.4,
-            d_j: 0.4,
-            ..params(10e9, 10e9, 0.5e-3, 0.5e-3)
-        };
+        let p = SideParams::new(10e9, 10e9, 0.4, 0.4, 0.5e-3, 0.5e-3);
         let r = normal_split(0.0, 0.0, 1e-7, 0.0, 0.0, &p);
         assert!((r.de_i - 1e-7 / 1e-3).abs() < 1e-18);
         assert!((r.sigma - 2.0 * 10e9 * 1e-4).abs() < 1e-6);

@@ -1,0 +1,55 @@
+//! Run the 100 000-element elastic benchmark case for a number of steps and
+//! print the stage timers (for profiling: `cargo run --release --example profile_step`).
+use glam::DVec3;
+use mca_core::{Lattice, Material, Shape, Simulation, Specimen, SpecimenSpec};
+
+fn main() {
+    let steps: usize = std::env::args()
+        .nth(1)
+        .map(|a| a.parse().unwrap())
+        .unwrap_or(50);
+    let d = 1e-3;
+    let nel: f64 = std::env::args()
+        .nth(2)
+        .map(|a| a.parse().unwrap())
+        .unwrap_or(100_000.0);
+    let side = (nel / 2f64.sqrt()).cbrt() * d;
+    let spec = Specimen::build(&SpecimenSpec {
+        lattice: Lattice::Fcc,
+        element_size: d,
+        shape: Shape::Box {
+            size: DVec3::splat(side),
+        },
+        jitter: 0.0,
+        seed: 1,
+        periodic: [false; 3],
+    })
+    .unwrap();
+    let mat = Material {
+        name: "c".into(),
+        density: 2400.0,
+        youngs_modulus: 30e9,
+        poisson_ratio: 0.2,
+    };
+    let n = spec.positions.len();
+    let mut sim = Simulation::new(&spec, vec![mat], vec![0; n], 0.15).unwrap();
+    let t0 = std::time::Instant::now();
+    for _ in 0..steps {
+        sim.step();
+    }
+    let el = t0.elapsed().as_secs_f64();
+    println!(
+        "{} elements, {:.3} M element-steps/s",
+        n,
+        (n * steps) as f64 / el / 1e6
+    );
+    for (name, t) in mca_core::step::STAGE_NAMES
+        .iter()
+        .zip(sim.timers().total.iter())
+    {
+        println!(
+            "{name:>22}: {:8.2} ns/element-step",
+            t.as_secs_f64() / (n * steps) as f64 * 1e9
+        );
+    }
+}

@@ -1,0 +1,281 @@
+//! Dynamic tests of the elastic engine (spec §1.15 T4, T6): wave speeds,
+//! energy and momentum conservation, and bit-identical results for any
+//! number of threads.
+
+mod common;
+use common::*;
+use glam::DVec3;
+use mca_core::loading::{Driver, Group, Selection};
+use mca_core::{Axis, Lattice, Simulation};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Time at which `series` first crosses `level`, interpolated within a step.
+fn crossing(times: &[f64], series: &[f64], level: f64) -> f64 {
+    for k in 1..series.len() {
+        if series[k - 1] < level && series[k] >= level {
+            let f = (level - series[k - 1]) / (series[k] - series[k - 1]);
+            return times[k - 1] + f * (times[k] - times[k - 1]);
+        }
+    }
+    panic!("level {level} never reached");
+}
+
+/// A pulse in a laterally periodic (constrained) bar: the half-amplitude
+/// point of a ramped velocity front, timed at two stations.
+fn constrained_bar_speed(lattice: Lattice, jitter: f64, nu: f64) -> f64 {
+    let len = 160.0 * D;
+    let spec = specimen(
+        lattice,
+        jitter,
+        DVec3::new(len, 4.0 * D, 4.0 * D),
+        [false, true, true],
+    );
+    let mut s = sim(&spec, nu, 0.15);
+    let c_p = material(nu).p_wave_speed();
+    let v0 = 0.1;
+    let left = Selection::Layer {
+        axis: Axis::X,
+        max: false,
+        depth: 0.2 * D,
+    }
+    .select(&s.elements.pos);
+    let g = s.add_group(Group {
+        name: "left".into(),
+        members: left,
+    });
+    s.drivers.push(Driver {
+        group: g,
+        velocity: [Some(v0), None, None],
+        ramp: 20.0 * D / c_p,
+        release: None,
+        fix_rotation: false,
+    });
+    let stations = [-0.25 * len, 0.25 * len];
+    let slabs: Vec<Vec<usize>> = stations
+        .iter()
+        .map(|x0| {
+            (0..s.elements.len())
+                .filter(|&k| (s.elements.pos0[k].x - x0).abs() < 1.5 * D)
+                .collect()
+        })
+        .collect();
+    let mut times = Vec::new();
+    let mut v = [Vec::new(), Vec::new()];
+    let t_end = (0.5 * len + 0.3 * len) / c_p + 20.0 * D / c_p;
+    while s.time < t_end {
+        s.step();
+        times.push(s.time);
+        for (a, slab) in slabs.iter().enumerate() {
+            v[a].push(slab.iter().map(|&k| s.elements.vel[k].x).sum::<f64>() / slab.len() as f64);
+        }
+    }
+    let t0 = crossing(&times, &v[0], 0.5 * v0);
+    let t1 = crossing(&times, &v[1], 0.5 * v0);
+    (stations[1] - stations[0]) / (t1 - t0)
+}
+
+#[test]
+fn t4_p_wave_in_a_constrained_bar() {
+    for (lat, jit) in PACKINGS {
+        for nu in [0.2, 0.45] {
+            let c = constrained_bar_speed(lat, jit, nu);
+            let want = material(nu).p_wave_speed();
+            assert!(
+                rel(c, want) < 0.02,
+                "{lat:?} jitter {jit} nu {nu}: {c} vs {want} m/s"
+            );
+        }
+    }
+}
+
+/// The fundamental longitudinal mode of a free bar, periodic along its
+/// axis: the velocity projection on sin(2πx/L) crosses zero a quarter
+/// period after the start, so c = L / (4 t_quarter).
+fn free_bar_speed(lattice: Lattice, jitter: f64, nu: f64, width: f64, aspect: f64) -> f64 {
+    let len = aspect * width;
+    let spec = specimen(
+        lattice,
+        jitter,
+        DVec3::new(len, width, width),
+        [true, false, false],
+    );
+    let mut s = sim(&spec, nu, 0.25);
+    let len = s.cell.h.col(0).x;
+    let k = 2.0 * std::f64::consts::PI / len;
+    for e in 0..s.elements.len() {
+        s.elements.vel[e].x = 0.05 * (k * s.elements.pos[e].x).sin();
+    }
+    let proj = |s: &Simulation| -> f64 {
+        (0..s.elements.len())
+            .map(|e| s.elements.mass[e] * s.elements.vel[e].x * (k * s.elements.pos0[e].x).sin())
+            .sum()
+    };
+    let a0 = proj(&s);
+    let mut prev = (0.0, a0);
+    loop {
+        s.step();
+        let a = proj(&s);
+        if a <= 0.0 {
+            let t = prev.0 + (prev.1 / (prev.1 - a)) * (s.time - prev.0);
+            return len / (4.0 * t);
+        }
+        prev = (s.time, a);
+    }
+}
+
+/// The free surfaces of an fcc bar with {100} faces are soft (the surface
+/// elements lack four of their twelve bonds, two of which carry axial load):
+/// the bar speed is low by about 0.4 d/W (measured: 5% at W = 10 d, 3% at
+/// 14 d), so the fcc bars are 28 elements across. Simple cubic {100} faces
+/// lack only the bond normal to them. The aspect ratio keeps the
+/// Rayleigh–Love dispersion of the mode below 0.3%.
+#[test]
+fn t4_bar_wave_in_a_thin_free_bar() {
+    for (lat, jit) in PACKINGS {
+        let nu = 0.25;
+        let (width, aspect) = if lat == Lattice::SimpleCubic {
+            (14.0, 12.0)
+        } else {
+            (28.0, 8.0)
+        };
+        let c = free_bar_speed(lat, jit, nu, width * D, aspect);
+        let want = material(nu).bar_wave_speed();
+        assert!(
+            rel(c, want) < 0.02,
+            "{lat:?} jitter {jit}: {c} vs {want} m/s"
+        );
+    }
+}
+
+fn excited_free_box(lattice: Lattice, jitter: f64, seed: u64) -> Simulation {
+    let spec = specimen(lattice, jitter, DVec3::splat(6.0 * D), [false; 3]);
+    let mut s = sim(&spec, 0.2, 0.1);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    // Random velocities of ~0.2 m/s give strains of ~5e-5.
+    for k in 0..s.elements.len() {
+        s.elements.vel[k] = DVec3::new(
+            rng.gen_range(-0.2..0.2),
+            rng.gen_range(-0.2..0.2),
+            rng.gen_range(-0.2..0.2),
+        );
+    }
+    s
+}
+
+#[test]
+fn t6_energy_is_conserved_without_damping() {
+    for (lat, jit) in PACKINGS {
+        let mut s = excited_free_box(lat, jit, 3);
+        let mut t = Vec::new();
+        let mut e = Vec::new();
+        let e0 = s.kinetic_energy() + s.elastic_energy();
+        for step in 0..10_000 {
+            s.step();
+            if step % 10 == 0 {
+                t.push(s.time);
+                e.push(s.kinetic_energy() + s.elastic_energy());
+            }
+        }
+        // Drift: slope of a least-squares line over the run.
+        let n = t.len() as f64;
+        let (mt, me) = (t.iter().sum::<f64>() / n, e.iter().sum::<f64>() / n);
+        let slope = t
+            .iter()
+            .zip(&e)
+            .map(|(a, b)| (a - mt) * (b - me))
+            .sum::<f64>()
+            / t.iter().map(|a| (a - mt).powi(2)).sum::<f64>();
+        let drift = slope * (t.last().unwrap() - t[0]) / e0;
+        assert!(
+            drift.abs() < 1e-3,
+            "{lat:?} jitter {jit}: energy drift {drift:e} over 1e4 steps"
+        );
+        // The kinetic energy must really have been exchanged with the pairs.
+        assert!(s.elastic_energy() > 0.1 * e0);
+    }
+}
+
+#[test]
+fn momentum_of_a_free_specimen_is_conserved() {
+    for (lat, jit) in PACKINGS {
+        let mut s = excited_free_box(lat, jit, 5);
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        for w in s.elements.omega.iter_mut() {
+            *w = DVec3::new(
+                rng.gen_range(-300.0..300.0),
+                rng.gen_range(-300.0..300.0),
+                0.0,
+            );
+        }
+        let (p0, l0) = (s.momentum(), s.angular_momentum());
+        let p_scale: f64 = (0..s.elements.len())
+            .map(|k| s.elements.mass[k] * s.elements.vel[k].length())
+            .sum();
+        let l_scale: f64 = (0..s.elements.len())
+            .map(|k| {
+                s.elements.mass[k] * s.elements.pos[k].length() * s.elements.vel[k].length()
+                    + s.elements.inertia[k] * s.elements.omega[k].length()
+            })
+            .sum();
+        for _ in 0..3000 {
+            s.step();
+        }
+        let dp = (s.momentum() - p0).length() / p_scale;
+        let dl = (s.angular_momentum() - l0).length() / l_scale;
+        assert!(dp < 1e-12, "{lat:?}: linear momentum changed by {dp:e}");
+        assert!(dl < 1e-10, "{lat:?}: angular momentum changed by {dl:e}");
+    }
+}
+
+#[test]
+fn results_are_bit_identical_for_any_thread_count() {
+    let run = |threads: usize| -> Simulation {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            // Large enough that the parallel passes really split.
+            let spec = specimen(
+                Lattice::Fcc,
+                0.05,
+                DVec3::new(20.0 * D, 12.0 * D, 12.0 * D),
+                [false; 3],
+            );
+            let mut s = sim(&spec, 0.3, 0.15);
+            let mut rng = ChaCha8Rng::seed_from_u64(1);
+            for v in s.elements.vel.iter_mut() {
+                *v = DVec3::new(
+                    rng.gen_range(-1.0..1.0),
+                    rng.gen_range(-1.0..1.0),
+                    rng.gen_range(-1.0..1.0),
+                );
+            }
+            for _ in 0..200 {
+                s.step();
+            }
+            s
+        })
+    };
+    let (a, b) = (run(1), run(2));
+    assert!(a.elements.len() > 2 * 1024, "{}", a.elements.len());
+    let bits = |s: &Simulation| -> Vec<u64> {
+        let e = &s.elements;
+        (0..e.len())
+            .flat_map(|k| {
+                [
+                    e.pos[k].x,
+                    e.pos[k].y,
+                    e.pos[k].z,
+                    e.vel[k].x,
+                    e.omega[k].y,
+                    e.stress[k].0[5],
+                ]
+            })
+            .chain(s.pairs.sigma_i.iter().copied())
+            .map(f64::to_bits)
+            .collect()
+    };
+    assert_eq!(bits(&a), bits(&b));
+}
