@@ -385,7 +385,6 @@ impl Simulation {
     /// Stage 6 (F13c): Δσ_mean = (Love mean of the trial stresses) − σ_mean(n).
     fn mean_corrector(&mut self) {
         let e = &self.elements;
-        let p = &self.pairs;
         let plane = self.dimension == Dimension::PlaneStrain;
         let ws = &mut self.ws;
         let (start, inc, trial, r, consts) = (&ws.inc_start, &ws.inc, &ws.trial, &ws.r, &ws.consts);
