@@ -103,7 +103,7 @@ impl Simulation {
         } else {
             Dimension::Three
         };
-        if !(time_step_factor > 0.0) {
+        if time_step_factor.is_nan() || time_step_factor <= 0.0 {
             return Err(SimError::NonPositiveFactor(time_step_factor));
         }
         for &m in &material_of {

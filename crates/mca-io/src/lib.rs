@@ -5,5 +5,8 @@
 //! are parsed here and nowhere else.
 
 pub mod atomic;
+pub mod build;
+pub mod output;
+pub mod scenario;
 pub mod units;
 pub mod vtu;

@@ -1,1 +1,9 @@
-//! placeholder
+//! # mca-lab
+//!
+//! The virtual laboratory: runs with their measurements (moduli from a
+//! stress–strain curve, wave speeds), and the test protocols, sweeps and
+//! calibration built on them.
+
+pub mod run;
+
+pub use run::{Measures, Observer, Outcome, Plan, Row, WaveProbe};

@@ -1,0 +1,200 @@
+//! The `mca` command as a user runs it: exit codes, messages, outputs.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn mca(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_mca"))
+        .args(args)
+        .current_dir(root())
+        .output()
+        .expect("mca runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+const BAD: &[(&str, &str)] = &[
+    ("unknown-key", "unknown-key.toml:5: material.stiffness: unknown key `stiffness`, expected one of `name`, `density`, `youngs_modulus`, `poisson_ratio`"),
+    ("wrong-type", "wrong-type.toml:3: material.youngs_modulus: invalid type: boolean `true`, expected a number (SI) or a string with a unit such as \"30 GPa\""),
+    ("missing-density", "missing-density.toml:1: material: missing key `density`"),
+    ("poisson-ratio-half", "poisson-ratio-half.toml:4: material.poisson_ratio = 0.5: must be greater than -1 and less than 0.5"),
+    ("negative-modulus", "negative-modulus.toml:3: material.youngs_modulus = \"-30 GPa\": must be positive"),
+    ("zero-density", "zero-density.toml:2: material.density = 0: must be positive"),
+    ("time-step-above-limit", "time-step-above-limit.toml:13: run.time_step_factor = 0.8: is above the stability limit 0.516 for this material; use at most 0.516 (0.1 to 0.2 recommended)"),
+    ("element-larger-than-specimen", "element-larger-than-specimen.toml:9: specimen.element_size = \"8 mm\": element size 0.008 m is larger than the specimen (size x = 0.006 m)"),
+    ("wrong-unit", "wrong-unit.toml:3: material.youngs_modulus = \"30 mm\": unit \"mm\" measures length, but a pressure is expected such as \"30 GPa\", \"40 MPa\" or a number in Pa (accepted units: Pa, kPa, MPa, GPa)"),
+    ("unknown-shape", "unknown-shape.toml:7: specimen.shape = \"sphere\": must be one of \"box\", \"cylinder\", \"disc\""),
+    ("syntax-error", "syntax-error.toml:1: invalid table header; expected `.`, `]`"),
+    ("empty", "empty.toml:1: missing key `material`"),
+];
+
+#[test]
+fn bad_scenarios_give_their_message_exit_2_and_leave_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    for (name, want) in BAD {
+        let file = format!("tests/scenarios/bad/{name}.toml");
+        let want = format!("error: tests/scenarios/bad/{want}\n");
+        let o = mca(&["check", &file]);
+        assert_eq!(o.status.code(), Some(2), "{name}: check exit status");
+        assert_eq!(stderr(&o), want, "{name}: check message");
+        let out = tmp.path().join(name);
+        let o = mca(&["run", &file, "--out", out.to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(2), "{name}: run exit status");
+        assert_eq!(stderr(&o), want, "{name}: run message");
+        assert!(!out.exists(), "{name}: an output directory was left behind");
+    }
+}
+
+#[test]
+fn check_reports_every_problem_at_once() {
+    let o = mca(&["check", "tests/scenarios/bad/several-problems.toml"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(
+        stderr(&o),
+        "error: tests/scenarios/bad/several-problems.toml:2: material.density = \"-1 kg/m3\": must be positive\n\
+         error: tests/scenarios/bad/several-problems.toml:4: material.poisson_ratio = 0.7: must be greater than -1 and less than 0.5\n"
+    );
+}
+
+#[test]
+fn check_prints_derived_quantities() {
+    let o = mca(&["check", "examples/elastic-compression.toml"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let s = String::from_utf8_lossy(&o.stdout);
+    for key in [
+        "elements: ",
+        "pairs: ",
+        "time step: ",
+        "steps: ",
+        "estimated cost: ",
+        "packing: consistency F3",
+    ] {
+        assert!(s.contains(key), "missing {key:?} in\n{s}");
+    }
+}
+
+#[test]
+fn an_existing_output_directory_is_not_overwritten_without_force() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    std::fs::create_dir(&out).unwrap();
+    std::fs::write(out.join("notes.txt"), "mine").unwrap();
+    let o = mca(&[
+        "run",
+        "examples/elastic-wave.toml",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("exists and is not empty; pass --force"),
+        "{}",
+        stderr(&o)
+    );
+    assert_eq!(std::fs::read_dir(&out).unwrap().count(), 1);
+    // With --force the run goes ahead and the user's other file stays.
+    let o = mca(&[
+        "run",
+        "examples/elastic-wave.toml",
+        "--out",
+        out.to_str().unwrap(),
+        "--force",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert_eq!(
+        std::fs::read_to_string(out.join("notes.txt")).unwrap(),
+        "mine"
+    );
+}
+
+fn summary(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn elastic_wave_example_measures_the_p_wave_speed_and_threads_agree() {
+    let tmp = tempfile::tempdir().unwrap();
+    let one = tmp.path().join("one");
+    let two = tmp.path().join("two");
+    for (dir, t) in [(&one, "1"), (&two, "2")] {
+        let o = mca(&[
+            "run",
+            "examples/elastic-wave.toml",
+            "--out",
+            dir.to_str().unwrap(),
+            "--threads",
+            t,
+        ]);
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    }
+    let h1 = std::fs::read(one.join("history.csv")).unwrap();
+    let h2 = std::fs::read(two.join("history.csv")).unwrap();
+    assert!(h1.len() > 1000);
+    assert!(h1 == h2, "history.csv differs between 1 and 2 threads");
+    let s = summary(&one);
+    for key in [
+        "n_elements",
+        "n_pairs",
+        "n_steps",
+        "time_step_s",
+        "wall_time_s",
+        "element_steps_per_s",
+    ] {
+        assert!(s[key].is_number(), "summary lacks {key}");
+    }
+    let c = s["wave_speed_m_per_s"].as_f64().unwrap();
+    let cp = s["p_wave_speed_m_per_s"].as_f64().unwrap();
+    assert!((c / cp - 1.0).abs() < 0.02, "wave speed {c} vs {cp}");
+    // Frames: a PVD listing every VTU, each a complete VTK file.
+    let pvd = std::fs::read_to_string(one.join("frames.pvd")).unwrap();
+    let files: Vec<&str> = pvd
+        .split("file=\"")
+        .skip(1)
+        .map(|s| s.split('"').next().unwrap())
+        .collect();
+    assert_eq!(files.len(), 13);
+    for f in files {
+        let bytes = std::fs::read(one.join(f)).unwrap();
+        assert!(
+            bytes.starts_with(b"<?xml") || bytes.starts_with(b"<VTKFile"),
+            "{f}"
+        );
+        assert!(bytes.ends_with(b"</VTKFile>\n"), "{f} is incomplete");
+    }
+    assert!(one.join("pairs.pvd").exists());
+    let resolved = std::fs::read_to_string(one.join("scenario.resolved.toml")).unwrap();
+    assert!(resolved.contains("time_step_factor = 0.15"));
+    // The resolved scenario is itself a valid scenario.
+    let r = mca(&[
+        "check",
+        one.join("scenario.resolved.toml").to_str().unwrap(),
+    ]);
+    assert_eq!(r.status.code(), Some(0), "{}", stderr(&r));
+}
+
+#[test]
+fn elastic_compression_example_reports_the_moduli() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("ec");
+    let o = mca(&[
+        "run",
+        "examples/elastic-compression.toml",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let s = summary(&out);
+    let e = s["youngs_modulus_pa"].as_f64().unwrap();
+    let nu = s["poisson_ratio"].as_f64().unwrap();
+    // A 12-element-wide fcc cylinder is softened by its free surface (the
+    // surface elements lack outer bonds; see docs/model.md): the modulus
+    // comes out some 8% below the input, ν close to it.
+    assert!(e > 0.85 * 30e9 && e < 1.02 * 30e9, "E = {e:e}");
+    assert!((nu - 0.2).abs() < 0.02, "ν = {nu}");
+}

@@ -1,0 +1,884 @@
+//! From a scenario file to a ready [`Plan`]: units, validation with every
+//! problem reported, the specimen, the simulation and the measurements.
+
+use crate::scenario::{parse, Checker, Quantity, ScenarioError, ScenarioFile, VectorSection};
+use crate::units::Dim;
+use glam::{DMat3, DVec3};
+use mca_core::geometry::GeometryReport;
+use mca_core::loading::{Driver, Group, Selection};
+use mca_core::sim::{stability_limit, SimError};
+use mca_core::specimen::SpecimenError;
+use mca_core::{Axis, Dimension, Lattice, Material, Shape, Simulation, Specimen, SpecimenSpec};
+use mca_lab::{Measures, Plan, WaveProbe};
+use toml::Spanned;
+
+/// Default time-step factor κ.
+pub const DEFAULT_TIME_STEP_FACTOR: f64 = 0.15;
+/// Default number of frames.
+pub const DEFAULT_FRAMES: i64 = 10;
+/// Largest number of elements a scenario may ask for.
+pub const MAX_ELEMENTS: f64 = 5.0e7;
+
+/// A scenario turned into a plan, with what `mca check` reports.
+pub struct Built {
+    /// The run.
+    pub plan: Plan,
+    /// The scenario with every default filled in, quantities in SI.
+    pub resolved: String,
+    /// Geometry quality of the packing.
+    pub geometry: GeometryReport,
+    /// Time-step factor and its stability limit.
+    pub kappa: (f64, f64),
+    /// P-wave speed of the material [m/s].
+    pub p_wave_speed: f64,
+    /// The material.
+    pub material: Material,
+    /// Specimen length along the measure axis (or largest extent) [m].
+    pub length: f64,
+}
+
+fn axis_of(c: &mut Checker, s: &Spanned<String>, key: &str) -> Option<Axis> {
+    c.choice(s, key, &["x", "y", "z"]).map(|a| match a {
+        "x" => Axis::X,
+        "y" => Axis::Y,
+        _ => Axis::Z,
+    })
+}
+
+fn num(v: f64) -> Quantity {
+    Quantity::Number(v)
+}
+
+fn sp<T>(v: T) -> Spanned<T> {
+    Spanned::new(0..0, v)
+}
+
+fn vector(c: &mut Checker, v: &Spanned<Vec<Quantity>>, key: &str, dim: Dim) -> Option<DVec3> {
+    if v.get_ref().len() != 3 {
+        c.bad_value(
+            v.span(),
+            key,
+            format!("{} values", v.get_ref().len()),
+            "must have 3 values [x, y, z]".into(),
+        );
+        return None;
+    }
+    let mut out = DVec3::ZERO;
+    let mut ok = true;
+    for (a, q) in v.get_ref().iter().enumerate() {
+        match q {
+            Quantity::Number(x) if x.is_finite() => out[a] = *x,
+            Quantity::Number(x) => {
+                c.bad_value(
+                    v.span(),
+                    key,
+                    x.to_string(),
+                    "is not a finite number".into(),
+                );
+                ok = false;
+            }
+            Quantity::Text(t) => match crate::units::parse_quantity(t, dim) {
+                Ok(x) => out[a] = x,
+                Err(e) => {
+                    c.bad_value(v.span(), key, format!("\"{t}\""), e.to_string());
+                    ok = false;
+                }
+            },
+        }
+    }
+    ok.then_some(out)
+}
+
+/// Read, validate and build a scenario. `file` names it in messages.
+pub fn build(text: &str, file: &str) -> Result<Built, ScenarioError> {
+    let mut sf = parse(text, file)?;
+    let mut c = Checker::new(text);
+
+    // Material.
+    let m = sf.material.get_ref().clone();
+    let density = c.bounded(
+        &m.density,
+        "material.density",
+        Dim::Density,
+        |v| v > 0.0,
+        "must be positive",
+    );
+    let young = c.bounded(
+        &m.youngs_modulus,
+        "material.youngs_modulus",
+        Dim::Pressure,
+        |v| v > 0.0,
+        "must be positive",
+    );
+    let nu = c.bounded(
+        &m.poisson_ratio,
+        "material.poisson_ratio",
+        Dim::Dimensionless,
+        |v| v > -1.0 && v < 0.5,
+        "must be greater than -1 and less than 0.5",
+    );
+
+    // Specimen.
+    let s = sf.specimen.get_ref().clone();
+    let s_span = sf.specimen.span();
+    let shape_name = c.choice(&s.shape, "specimen.shape", &["box", "cylinder", "disc"]);
+    let d = c.bounded(
+        &s.element_size,
+        "specimen.element_size",
+        Dim::Length,
+        |v| v > 0.0,
+        "must be positive",
+    );
+    let packing = match &s.packing {
+        None => Some("fcc"),
+        Some(p) => c.choice(
+            p,
+            "specimen.packing",
+            &["fcc", "simple-cubic", "jittered-fcc"],
+        ),
+    };
+    let jitter_default = if packing == Some("jittered-fcc") {
+        0.05
+    } else {
+        0.0
+    };
+    let jitter = c.optional(
+        &s.jitter,
+        "specimen.jitter",
+        Dim::Dimensionless,
+        jitter_default,
+        |v| (0.0..=0.15).contains(&v),
+        "must be between 0 and 0.15 (a fraction of the element size)",
+    );
+    if let (Some(j), Some(p)) = (&s.jitter, packing) {
+        if p != "jittered-fcc" && !matches!(j.get_ref(), Quantity::Number(v) if *v == 0.0) {
+            c.bad_value(
+                j.span(),
+                "specimen.jitter",
+                j.get_ref().to_string(),
+                "applies only to packing = \"jittered-fcc\"".into(),
+            );
+        }
+    }
+    let seed = s.seed.as_ref().map(|v| *v.get_ref()).unwrap_or(1);
+    if let Some(sd) = &s.seed {
+        if *sd.get_ref() < 0 {
+            c.bad_value(
+                sd.span(),
+                "specimen.seed",
+                sd.get_ref().to_string(),
+                "must be a non-negative integer".into(),
+            );
+        }
+    }
+    let axis = match &s.axis {
+        None => Some(Axis::Z),
+        Some(a) => axis_of(&mut c, a, "specimen.axis"),
+    };
+    let mut periodic = [false; 3];
+    if let Some(p) = &s.periodic {
+        for name in p.get_ref() {
+            match name.as_str() {
+                "x" => periodic[0] = true,
+                "y" => periodic[1] = true,
+                "z" => periodic[2] = true,
+                other => c.bad_value(
+                    p.span(),
+                    "specimen.periodic",
+                    format!("\"{other}\""),
+                    "must list axes among \"x\", \"y\", \"z\"".into(),
+                ),
+            }
+        }
+    }
+    let need = |c: &mut Checker, q: &Option<Spanned<Quantity>>, key: &str| -> Option<f64> {
+        match q {
+            Some(q) => c.bounded(q, key, Dim::Length, |v| v > 0.0, "must be positive"),
+            None => {
+                c.problem(
+                    s_span.clone(),
+                    key,
+                    format!(
+                        "missing key `{}` for this shape",
+                        key.rsplit('.').next().unwrap()
+                    ),
+                );
+                None
+            }
+        }
+    };
+    let shape = match shape_name {
+        Some("box") => match &s.size {
+            Some(v) => {
+                let sz = vector(&mut c, v, "specimen.size", Dim::Length);
+                if let Some(sz) = sz {
+                    if sz.min_element() <= 0.0 {
+                        c.bad_value(
+                            v.span(),
+                            "specimen.size",
+                            format!("{:?}", sz.to_array()),
+                            "every size must be positive".into(),
+                        );
+                    }
+                }
+                sz.map(|size| Shape::Box { size })
+            }
+            None => {
+                c.problem(
+                    s_span.clone(),
+                    "specimen.size",
+                    "missing key `size` for this shape".into(),
+                );
+                None
+            }
+        },
+        Some("cylinder") => {
+            let dia = need(&mut c, &s.diameter, "specimen.diameter");
+            let len = need(&mut c, &s.length, "specimen.length");
+            match (dia, len, axis) {
+                (Some(diameter), Some(length), Some(axis)) => Some(Shape::Cylinder {
+                    diameter,
+                    length,
+                    axis,
+                }),
+                _ => None,
+            }
+        }
+        Some("disc") => {
+            let dia = need(&mut c, &s.diameter, "specimen.diameter");
+            let th = need(&mut c, &s.thickness, "specimen.thickness");
+            match (dia, th, axis) {
+                (Some(diameter), Some(thickness), Some(axis)) => Some(Shape::Disc {
+                    diameter,
+                    thickness,
+                    axis,
+                }),
+                _ => None,
+            }
+        }
+        _ => None,
+    };
+    let lattice = match packing {
+        Some("simple-cubic") => Lattice::SimpleCubic,
+        _ => Lattice::Fcc,
+    };
+    // Absurd sizes are refused before anything is allocated.
+    if let (Some(shape), Some(d)) = (&shape, d) {
+        let e = shape.extent();
+        let count = e.x * e.y * e.z / lattice.nominal_volume(d, 0.0);
+        if count > MAX_ELEMENTS {
+            c.bad_value(
+                s.element_size.span(),
+                "specimen.element_size",
+                s.element_size.get_ref().to_string(),
+                format!("gives about {count:.2e} elements; at most {MAX_ELEMENTS:.0e} are allowed"),
+            );
+        }
+    }
+
+    // Run.
+    let run = sf.run.clone();
+    let kappa = c.optional(
+        &run.time_step_factor,
+        "run.time_step_factor",
+        Dim::Dimensionless,
+        DEFAULT_TIME_STEP_FACTOR,
+        |v| v > 0.0,
+        "must be positive",
+    );
+    let damping = c.optional(
+        &run.damping,
+        "run.damping",
+        Dim::Rate,
+        0.0,
+        |v| v >= 0.0,
+        "must not be negative",
+    );
+    let duration = match &run.duration {
+        Some(q) => c.bounded(
+            q,
+            "run.duration",
+            Dim::Time,
+            |v| v > 0.0,
+            "must be positive",
+        ),
+        None => None,
+    };
+    let stop_strain = match &run.axial_strain {
+        Some(q) => c.bounded(
+            q,
+            "run.axial_strain",
+            Dim::Dimensionless,
+            |v| v > 0.0 && v < 1.0,
+            "must be between 0 and 1",
+        ),
+        None => None,
+    };
+    if run.duration.is_none() && run.axial_strain.is_none() {
+        c.problem(
+            0..0,
+            "run",
+            "needs `duration` or `axial_strain` to know when to stop".into(),
+        );
+    }
+    if run.axial_strain.is_some()
+        && sf
+            .measure
+            .as_ref()
+            .is_none_or(|m| m.get_ref().top.is_none() || m.get_ref().bottom.is_none())
+    {
+        c.problem(
+            0..0,
+            "run.axial_strain",
+            "needs [measure] with `axis`, `top` and `bottom` groups".into(),
+        );
+    }
+
+    // Output.
+    let frames = sf
+        .output
+        .frames
+        .as_ref()
+        .map(|v| *v.get_ref())
+        .unwrap_or(DEFAULT_FRAMES);
+    if let Some(f) = &sf.output.frames {
+        if !(0..=100_000).contains(f.get_ref()) {
+            c.bad_value(
+                f.span(),
+                "output.frames",
+                f.get_ref().to_string(),
+                "must be between 0 and 100000".into(),
+            );
+        }
+    }
+    if let Some(h) = &sf.output.history_every {
+        if *h.get_ref() < 1 {
+            c.bad_value(
+                h.span(),
+                "output.history_every",
+                h.get_ref().to_string(),
+                "must be a positive number of steps".into(),
+            );
+        }
+    }
+
+    // Stop here if the basics are wrong: the rest needs them.
+    let (
+        Some(density),
+        Some(young),
+        Some(nu),
+        Some(d),
+        Some(shape),
+        Some(jitter),
+        Some(kappa),
+        Some(damping),
+    ) = (density, young, nu, d, shape, jitter, kappa, damping)
+    else {
+        return Err(c.finish(file).unwrap_err());
+    };
+    let material = Material {
+        name: m.name.clone().unwrap_or_else(|| "material".into()),
+        density,
+        youngs_modulus: young,
+        poisson_ratio: nu,
+    };
+    let limit = stability_limit(&material, Dimension::Three);
+    if kappa > limit {
+        let q = run.time_step_factor.as_ref().unwrap();
+        c.bad_value(
+            q.span(),
+            "run.time_step_factor",
+            q.get_ref().to_string(),
+            format!("is above the stability limit {limit:.3} for this material; use at most {limit:.3} (0.1 to 0.2 recommended)"),
+        );
+    }
+    let spec = SpecimenSpec {
+        lattice,
+        element_size: d,
+        shape: shape.clone(),
+        jitter,
+        seed: seed.max(0) as u64,
+        periodic,
+    };
+    let specimen = match Specimen::build(&spec) {
+        Ok(sp) => Some(sp),
+        Err(e) => {
+            let (key, q) = match &e {
+                SpecimenError::ElementTooLarge { .. } => {
+                    ("specimen.element_size", Some(&s.element_size))
+                }
+                SpecimenError::Geometry(_) => ("specimen.jitter", s.jitter.as_ref()),
+                _ => ("specimen", None),
+            };
+            match q {
+                Some(q) => c.bad_value(q.span(), key, q.get_ref().to_string(), e.to_string()),
+                None => c.problem(s_span.clone(), key, e.to_string()),
+            }
+            None
+        }
+    };
+    let Some(specimen) = specimen else {
+        return Err(c.finish(file).unwrap_err());
+    };
+    let n = specimen.positions.len();
+    let sim = Simulation::new(
+        &specimen,
+        vec![material.clone()],
+        vec![0; n],
+        kappa.min(limit),
+    );
+    let mut sim = match sim {
+        Ok(sim) => sim,
+        Err(SimError::Unstable { .. }) | Err(_) => return Err(c.finish(file).unwrap_err()),
+    };
+    if kappa <= limit {
+        sim.dt = kappa * d / material.p_wave_speed();
+    }
+    sim.damping = damping;
+
+    // Boundaries.
+    let mut max_ramp = 0.0f64;
+    let mut names: Vec<String> = Vec::new();
+    for (k, b) in sf.boundary.iter().enumerate() {
+        let b = b.get_ref();
+        let key = |f: &str| format!("boundary[{k}].{f}");
+        let name = b.name.get_ref().clone();
+        if names.contains(&name) {
+            c.bad_value(
+                b.name.span(),
+                &key("name"),
+                format!("\"{name}\""),
+                "is used by another boundary".into(),
+            );
+        }
+        names.push(name.clone());
+        let sel = b.select.get_ref();
+        let selection = if sel.all == Some(true) {
+            Some(Selection::All)
+        } else if let (Some(side), Some(ax)) = (&sel.side, &sel.axis) {
+            let side = c.choice(side, &key("select.side"), &["min", "max"]);
+            let ax = axis_of(&mut c, ax, &key("select.axis"));
+            let depth = c.optional(
+                &sel.depth,
+                &key("select.depth"),
+                Dim::Length,
+                0.5 * d,
+                |v| v >= 0.0,
+                "must not be negative",
+            );
+            match (side, ax, depth) {
+                (Some(side), Some(axis), Some(depth)) => Some(Selection::Layer {
+                    axis,
+                    max: side == "max",
+                    depth,
+                }),
+                _ => None,
+            }
+        } else if let (Some(lo), Some(hi)) = (&sel.min, &sel.max) {
+            match (
+                vector(&mut c, lo, &key("select.min"), Dim::Length),
+                vector(&mut c, hi, &key("select.max"), Dim::Length),
+            ) {
+                (Some(min), Some(max)) => Some(Selection::Region { min, max }),
+                _ => None,
+            }
+        } else {
+            c.problem(
+                b.select.span(),
+                &key("select"),
+                "must be { all = true }, { side = \"min\"|\"max\", axis = \"x\"|\"y\"|\"z\", depth = ... } or { min = [...], max = [...] }".into(),
+            );
+            None
+        };
+        let Some(selection) = selection else { continue };
+        let members = selection.select(&sim.elements.pos0);
+        if members.is_empty() {
+            c.problem(b.select.span(), &key("select"), "selects no element".into());
+            continue;
+        }
+        let g = sim.add_group(Group { name, members });
+        let ramp = c
+            .optional(
+                &b.ramp,
+                &key("ramp"),
+                Dim::Time,
+                0.0,
+                |v| v >= 0.0,
+                "must not be negative",
+            )
+            .unwrap_or(0.0);
+        let release = match &b.release {
+            Some(q) => c.bounded(
+                q,
+                &key("release"),
+                Dim::Time,
+                |v| v > 0.0,
+                "must be positive",
+            ),
+            None => None,
+        };
+        if let Some(v) = &b.velocity {
+            let mut comps = [None; 3];
+            for (a, q) in v.get_ref().components().iter().enumerate() {
+                if let Some(q) = q {
+                    comps[a] = c.quantity(
+                        q,
+                        &key(&format!("velocity.{}", ["x", "y", "z"][a])),
+                        Dim::Velocity,
+                    );
+                }
+            }
+            max_ramp = max_ramp.max(ramp);
+            sim.drivers.push(Driver {
+                group: g,
+                velocity: comps,
+                ramp,
+                release,
+                fix_rotation: b.fix_rotation.unwrap_or(false),
+            });
+        } else if b.fix_rotation == Some(true) {
+            sim.drivers.push(Driver {
+                group: g,
+                velocity: [None; 3],
+                ramp,
+                release,
+                fix_rotation: true,
+            });
+        }
+    }
+
+    // Periodic cell.
+    if let Some(cell) = &sf.cell {
+        let cs = cell.get_ref();
+        if !periodic.iter().any(|p| *p) {
+            c.problem(
+                cell.span(),
+                "cell",
+                "needs a specimen periodic along at least one axis (specimen.periodic)".into(),
+            );
+        }
+        if let Some(l) = &cs.velocity_gradient {
+            let rows = l.get_ref();
+            if rows.len() != 3 || rows.iter().any(|r| r.len() != 3) {
+                c.bad_value(
+                    l.span(),
+                    "cell.velocity_gradient",
+                    "a table of other shape".into(),
+                    "must be 3 rows of 3 rates".into(),
+                );
+            } else {
+                let mut m = DMat3::ZERO;
+                for (a, row) in rows.iter().enumerate() {
+                    for (b, q) in row.iter().enumerate() {
+                        let v = match q {
+                            Quantity::Number(x) => Some(*x),
+                            Quantity::Text(t) => crate::units::parse_quantity(t, Dim::Rate)
+                                .map_err(|e| {
+                                    c.bad_value(
+                                        l.span(),
+                                        "cell.velocity_gradient",
+                                        format!("\"{t}\""),
+                                        e.to_string(),
+                                    )
+                                })
+                                .ok(),
+                        };
+                        if let Some(v) = v {
+                            m.col_mut(b)[a] = v;
+                        }
+                    }
+                }
+                sim.cell.velocity_gradient = m;
+            }
+        }
+        let ramp = c
+            .optional(
+                &cs.ramp,
+                "cell.ramp",
+                Dim::Time,
+                0.0,
+                |v| v >= 0.0,
+                "must not be negative",
+            )
+            .unwrap_or(0.0);
+        sim.cell.ramp = ramp;
+        max_ramp = max_ramp.max(ramp);
+        if let Some(st) = &cs.stress {
+            for (a, q) in st.get_ref().components().iter().enumerate() {
+                if let Some(q) = q {
+                    sim.cell.stress_control[a] = c.quantity(
+                        q,
+                        &format!("cell.stress.{}", ["x", "y", "z"][a]),
+                        Dim::Pressure,
+                    );
+                }
+            }
+            sim.cell.control_modulus = material.p_wave_modulus();
+            sim.cell.control_time = c
+                .optional(
+                    &cs.control_time,
+                    "cell.control_time",
+                    Dim::Time,
+                    20.0 * sim.dt,
+                    |v| v > 0.0,
+                    "must be positive",
+                )
+                .unwrap_or(20.0 * sim.dt);
+        }
+    }
+
+    // Measurements.
+    let mut measures = Measures::default();
+    let mut length = shape.extent().max_element();
+    if let Some(ms) = &sf.measure {
+        let ms = ms.get_ref();
+        let axis = axis_of(&mut c, &ms.axis, "measure.axis");
+        let group = |c: &mut Checker, g: &Option<Spanned<String>>, key: &str| -> Option<usize> {
+            let g = g.as_ref()?;
+            let found = sim.group_index(g.get_ref());
+            if found.is_none() {
+                c.bad_value(
+                    g.span(),
+                    key,
+                    format!("\"{}\"", g.get_ref()),
+                    "names no [[boundary]]".into(),
+                );
+            }
+            found
+        };
+        measures.top = group(&mut c, &ms.top, "measure.top");
+        measures.bottom = group(&mut c, &ms.bottom, "measure.bottom");
+        if let Some(axis) = axis {
+            let a = axis.index();
+            measures.axis = Some(axis);
+            measures.area = specimen.cross_section(axis);
+            length = specimen.length(axis);
+            let (lo, hi) = (-length / 6.0, length / 6.0);
+            measures.lateral = (0..n as u32)
+                .filter(|&k| {
+                    let x = sim.elements.pos0[k as usize][a];
+                    x >= lo && x <= hi
+                })
+                .collect();
+            measures.moduli = ms.moduli.unwrap_or(false);
+            if let Some(w) = &ms.wave_speed {
+                let ws = w.get_ref();
+                let st = ws.stations.get_ref();
+                let fr: Vec<f64> = st
+                    .iter()
+                    .filter_map(|q| match q {
+                        Quantity::Number(v) if (0.0..=1.0).contains(v) => Some(*v),
+                        _ => None,
+                    })
+                    .collect();
+                if fr.len() != 2 || fr[0] >= fr[1] {
+                    c.bad_value(
+                        ws.stations.span(),
+                        "measure.wave_speed.stations",
+                        format!("{st:?}"),
+                        "must be two increasing fractions of the length between 0 and 1".into(),
+                    );
+                } else {
+                    let level = c
+                        .optional(
+                            &ws.level,
+                            "measure.wave_speed.level",
+                            Dim::Dimensionless,
+                            0.5,
+                            |v| v > 0.0 && v < 1.0,
+                            "must be between 0 and 1",
+                        )
+                        .unwrap_or(0.5);
+                    let v_drive = sim
+                        .drivers
+                        .iter()
+                        .find_map(|dr| dr.velocity[a])
+                        .unwrap_or(0.0);
+                    if v_drive == 0.0 {
+                        c.problem(
+                            w.span(),
+                            "measure.wave_speed",
+                            format!("needs a boundary driven along {axis:?}"),
+                        );
+                    }
+                    let pos = &sim.elements.pos0;
+                    let xmin = pos.iter().map(|p| p[a]).fold(f64::INFINITY, f64::min);
+                    let xmax = pos.iter().map(|p| p[a]).fold(f64::NEG_INFINITY, f64::max);
+                    let x = [xmin + fr[0] * (xmax - xmin), xmin + fr[1] * (xmax - xmin)];
+                    let slab = |x0: f64| -> Vec<u32> {
+                        (0..n as u32)
+                            .filter(|&k| (pos[k as usize][a] - x0).abs() <= 0.75 * d)
+                            .collect()
+                    };
+                    measures.wave = Some(WaveProbe {
+                        axis,
+                        stations: [slab(x[0]), slab(x[1])],
+                        x,
+                        level: level * v_drive,
+                    });
+                }
+            }
+        }
+    }
+
+    // Length of the run.
+    let n_steps = match (duration, stop_strain) {
+        (Some(t), _) => (t / sim.dt).ceil() as u64,
+        (None, Some(eps)) => {
+            // Estimate from the driven separation rate; the strain stops it.
+            let a = measures.axis.map(|a| a.index()).unwrap_or(2);
+            let rate = sim
+                .drivers
+                .iter()
+                .filter_map(|dr| dr.velocity[a])
+                .map(f64::abs)
+                .sum::<f64>()
+                / length;
+            if rate > 0.0 {
+                (((eps / rate) + max_ramp) / sim.dt * 1.5).ceil() as u64
+            } else {
+                c.problem(
+                    0..0,
+                    "run.axial_strain",
+                    "no boundary is driven along the measure axis".into(),
+                );
+                0
+            }
+        }
+        _ => 0,
+    };
+    if n_steps > 1_000_000_000 {
+        c.problem(
+            0..0,
+            "run.duration",
+            format!("needs {n_steps} steps; at most 1e9 are allowed"),
+        );
+    }
+    let every = sf
+        .output
+        .history_every
+        .as_ref()
+        .map(|v| (*v.get_ref()).max(1) as u64)
+        .unwrap_or((n_steps / 2000).max(1));
+    c.finish(file)?;
+
+    // The resolved scenario: defaults filled, quantities SI.
+    {
+        let ms = sf.material.get_mut();
+        ms.name = Some(material.name.clone());
+        ms.density = sp(num(density));
+        ms.youngs_modulus = sp(num(young));
+        ms.poisson_ratio = sp(num(nu));
+        let ss = sf.specimen.get_mut();
+        ss.element_size = sp(num(d));
+        ss.packing = Some(sp(packing.unwrap_or("fcc").to_string()));
+        ss.jitter = Some(sp(num(jitter)));
+        ss.seed = Some(sp(seed));
+        match shape {
+            Shape::Box { size } => ss.size = Some(sp(size.to_array().map(num).to_vec())),
+            Shape::Cylinder {
+                diameter,
+                length,
+                axis,
+            } => {
+                ss.diameter = Some(sp(num(diameter)));
+                ss.length = Some(sp(num(length)));
+                ss.axis = Some(sp(["x", "y", "z"][axis.index()].to_string()));
+            }
+            Shape::Disc {
+                diameter,
+                thickness,
+                axis,
+            } => {
+                ss.diameter = Some(sp(num(diameter)));
+                ss.thickness = Some(sp(num(thickness)));
+                ss.axis = Some(sp(["x", "y", "z"][axis.index()].to_string()));
+            }
+        }
+        sf.run.time_step_factor = Some(sp(num(kappa)));
+        sf.run.damping = Some(sp(num(damping)));
+        if let Some(t) = duration {
+            sf.run.duration = Some(sp(num(t)));
+        }
+        sf.output.frames = Some(sp(frames));
+        sf.output.history_every = Some(sp(every as i64));
+        sf.output.pairs = Some(sf.output.pairs.unwrap_or(true));
+        for b in sf.boundary.iter_mut() {
+            let b = b.get_mut();
+            if let Some(v) = b.velocity.as_mut() {
+                normalize_vector(v.get_mut(), Dim::Velocity);
+            }
+            b.ramp = Some(sp(num(b
+                .ramp
+                .as_ref()
+                .and_then(|q| si(q, Dim::Time))
+                .unwrap_or(0.0))));
+            b.fix_rotation = Some(b.fix_rotation.unwrap_or(false));
+        }
+    }
+    let resolved = toml::to_string(&sf).unwrap_or_default();
+    let pair_frames = sf.output.pairs.unwrap_or(true);
+    let plan = Plan {
+        sim,
+        n_steps,
+        stop_strain,
+        history_every: every,
+        frames: frames.max(0) as u64,
+        pair_frames,
+        measures,
+        ramp: max_ramp,
+    };
+    Ok(Built {
+        plan,
+        resolved: format!(
+            "# Resolved scenario: every default filled in, quantities in SI units.\n{resolved}"
+        ),
+        geometry: specimen.geometry.clone(),
+        kappa: (kappa, limit),
+        p_wave_speed: material.p_wave_speed(),
+        material,
+        length,
+    })
+}
+
+fn si(q: &Spanned<Quantity>, dim: Dim) -> Option<f64> {
+    match q.get_ref() {
+        Quantity::Number(v) => Some(*v),
+        Quantity::Text(t) => crate::units::parse_quantity(t, dim).ok(),
+    }
+}
+
+fn normalize_vector(v: &mut VectorSection, dim: Dim) {
+    for q in [&mut v.x, &mut v.y, &mut v.z].into_iter().flatten() {
+        if let Some(x) = si(q, dim) {
+            *q = sp(num(x));
+        }
+    }
+}
+
+/// Read a scenario file from disk and build it.
+pub fn build_file(path: &std::path::Path) -> Result<Built, ScenarioError> {
+    let name = path.display().to_string();
+    let bytes = std::fs::read(path).map_err(|e| ScenarioError {
+        file: name.clone(),
+        problems: vec![crate::scenario::Problem {
+            line: None,
+            key: String::new(),
+            value: None,
+            message: format!("cannot be read: {e}"),
+        }],
+    })?;
+    let text = String::from_utf8(bytes).map_err(|_| ScenarioError {
+        file: name.clone(),
+        problems: vec![crate::scenario::Problem {
+            line: None,
+            key: String::new(),
+            value: None,
+            message: "is not UTF-8 text (is it a TOML scenario file?)".into(),
+        }],
+    })?;
+    build(&text, &name)
+}
+
+/// Keep the ScenarioFile type reachable for tools that edit scenarios.
+pub type File = ScenarioFile;

@@ -1,0 +1,280 @@
+//! Run outputs in a directory: `history.csv`, `frames.pvd` + `pairs.pvd`
+//! with `frames/*.vtu`, `summary.json` and the resolved scenario.
+
+use crate::atomic::write_atomic;
+use crate::vtu::{write_pvd, write_vtu, ArrayData, Cells, DataArray, Piece, PvdEntry};
+use mca_core::Simulation;
+use mca_lab::{Observer, Row};
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+/// Files a run writes, so that `--force` removes only these.
+pub const OUTPUT_NAMES: [&str; 6] = [
+    "history.csv",
+    "frames.pvd",
+    "pairs.pvd",
+    "frames",
+    "summary.json",
+    "scenario.resolved.toml",
+];
+
+/// Writes a run's outputs into a directory.
+pub struct RunWriter {
+    dir: PathBuf,
+    history: BufWriter<File>,
+    pvd: Vec<PvdEntry>,
+    pairs_pvd: Vec<PvdEntry>,
+    pair_frames: bool,
+    header_written: bool,
+    cell: bool,
+    /// Callback for progress: (step, n_steps).
+    pub on_progress: Option<Box<dyn FnMut(u64, u64) + Send>>,
+}
+
+impl RunWriter {
+    /// Open the outputs in `dir` (which must exist).
+    pub fn new(dir: &Path, pair_frames: bool, cell: bool) -> std::io::Result<RunWriter> {
+        std::fs::create_dir_all(dir.join("frames"))?;
+        let history = BufWriter::with_capacity(1 << 16, File::create(dir.join("history.csv"))?);
+        Ok(RunWriter {
+            dir: dir.to_path_buf(),
+            history,
+            pvd: Vec::new(),
+            pairs_pvd: Vec::new(),
+            pair_frames,
+            header_written: false,
+            cell,
+            on_progress: None,
+        })
+    }
+
+    /// Flush the history.
+    pub fn finish(&mut self) -> std::io::Result<()> {
+        self.history.flush()
+    }
+
+    fn header(&mut self, sim: &Simulation) -> std::io::Result<()> {
+        let mut cols: Vec<String> = [
+            "time_s",
+            "step",
+            "axial_strain",
+            "lateral_strain",
+            "nominal_stress_pa",
+            "mean_stress_pa",
+            "stress_xx_pa",
+            "stress_yy_pa",
+            "stress_zz_pa",
+            "stress_yz_pa",
+            "stress_xz_pa",
+            "stress_xy_pa",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        if self.cell {
+            for c in ["xx", "yy", "zz", "yz", "xz", "xy"] {
+                cols.push(format!("cell_strain_{c}"));
+            }
+        }
+        for g in &sim.groups {
+            for a in ["x", "y", "z"] {
+                cols.push(format!("reaction_{}_{a}_n", g.name));
+            }
+        }
+        cols.extend(["kinetic_energy_j", "elastic_energy_j", "total_energy_j"].map(String::from));
+        writeln!(self.history, "{}", cols.join(","))
+    }
+}
+
+impl Observer for RunWriter {
+    fn history(&mut self, sim: &Simulation, row: &Row) -> std::io::Result<()> {
+        if !self.header_written {
+            self.header(sim)?;
+            self.header_written = true;
+        }
+        let h = &mut self.history;
+        write!(
+            h,
+            "{:e},{},{:e},{:e},{:e},{:e}",
+            row.time,
+            row.step,
+            row.axial_strain,
+            row.lateral_strain,
+            row.nominal_stress,
+            row.stress.mean()
+        )?;
+        for v in row.stress.0 {
+            write!(h, ",{v:e}")?;
+        }
+        if self.cell {
+            for v in row.cell_strain {
+                write!(h, ",{v:e}")?;
+            }
+        }
+        for r in &row.reactions {
+            write!(h, ",{:e},{:e},{:e}", r.x, r.y, r.z)?;
+        }
+        writeln!(
+            h,
+            ",{:e},{:e},{:e}",
+            row.kinetic,
+            row.elastic,
+            row.kinetic + row.elastic
+        )
+    }
+
+    fn frame(&mut self, sim: &Simulation, index: u64) -> std::io::Result<()> {
+        let name = format!("frames/elements_{index:06}.vtu");
+        write_elements(&self.dir.join(&name), sim)?;
+        self.pvd.push(PvdEntry {
+            time: sim.time,
+            file: name,
+            part: 0,
+        });
+        write_pvd(&self.dir.join("frames.pvd"), &self.pvd)?;
+        if self.pair_frames {
+            let name = format!("frames/pairs_{index:06}.vtu");
+            write_pairs(&self.dir.join(&name), sim)?;
+            self.pairs_pvd.push(PvdEntry {
+                time: sim.time,
+                file: name,
+                part: 0,
+            });
+            write_pvd(&self.dir.join("pairs.pvd"), &self.pairs_pvd)?;
+        }
+        Ok(())
+    }
+
+    fn progress(&mut self, step: u64, n_steps: u64) {
+        if let Some(f) = self.on_progress.as_mut() {
+            f(step, n_steps);
+        }
+    }
+}
+
+fn flat3(v: impl Iterator<Item = glam::DVec3>) -> Vec<f64> {
+    v.flat_map(|x| x.to_array()).collect()
+}
+
+/// Elements as points: size, velocity, rotation, spin, displacement, the full
+/// stress tensor, mean and von Mises stress, material.
+pub fn write_elements(path: &Path, sim: &Simulation) -> std::io::Result<()> {
+    let e = &sim.elements;
+    let n = e.len();
+    let points: Vec<[f64; 3]> = e.pos.iter().map(|p| p.to_array()).collect();
+    let vel = flat3((0..n).map(|k| sim.velocity(k)));
+    let rot = flat3(e.rot.iter().copied());
+    let omega = flat3(e.omega.iter().copied());
+    let disp = flat3((0..n).map(|k| e.pos[k] - e.pos0[k]));
+    let stress: Vec<f64> = e.stress.iter().flat_map(|s| s.to_row_major()).collect();
+    let mean: Vec<f64> = e.stress.iter().map(|s| s.mean()).collect();
+    let vm: Vec<f64> = e.stress.iter().map(|s| s.von_mises()).collect();
+    let mat: Vec<i32> = e.material.iter().map(|m| *m as i32).collect();
+    let piece = Piece {
+        points: &points,
+        cells: Cells::Vertices,
+        point_data: vec![
+            DataArray {
+                name: "diameter_m",
+                components: 1,
+                data: ArrayData::F64(&e.size),
+            },
+            DataArray {
+                name: "velocity_m_per_s",
+                components: 3,
+                data: ArrayData::F64(&vel),
+            },
+            DataArray {
+                name: "displacement_m",
+                components: 3,
+                data: ArrayData::F64(&disp),
+            },
+            DataArray {
+                name: "rotation_rad",
+                components: 3,
+                data: ArrayData::F64(&rot),
+            },
+            DataArray {
+                name: "angular_velocity_rad_per_s",
+                components: 3,
+                data: ArrayData::F64(&omega),
+            },
+            DataArray {
+                name: "stress_pa",
+                components: 9,
+                data: ArrayData::F64(&stress),
+            },
+            DataArray {
+                name: "mean_stress_pa",
+                components: 1,
+                data: ArrayData::F64(&mean),
+            },
+            DataArray {
+                name: "von_mises_stress_pa",
+                components: 1,
+                data: ArrayData::F64(&vm),
+            },
+            DataArray {
+                name: "material",
+                components: 1,
+                data: ArrayData::I32(&mat),
+            },
+        ],
+        cell_data: vec![],
+    };
+    write_vtu(path, &piece)
+}
+
+/// Pairs as lines between element centres (pairs across a periodic face
+/// are drawn to the element itself, not its image): normal and shear stress
+/// and the pair state.
+pub fn write_pairs(path: &Path, sim: &Simulation) -> std::io::Result<()> {
+    let e = &sim.elements;
+    let p = &sim.pairs;
+    let points: Vec<[f64; 3]> = e.pos.iter().map(|x| x.to_array()).collect();
+    let lines: Vec<[u32; 2]> = (0..p.len()).map(|k| [p.i[k], p.j[k]]).collect();
+    let normal: Vec<f64> = (0..p.len())
+        .map(|k| 0.5 * (p.sigma_i[k] + p.sigma_j[k]))
+        .collect();
+    let shear: Vec<f64> = (0..p.len())
+        .map(|k| (0.5 * (p.tau_i[k] + p.tau_j[k])).length())
+        .collect();
+    let state: Vec<u8> = p.state.iter().map(|s| *s as u8).collect();
+    let periodic: Vec<u8> = p.image.iter().map(|im| (*im != [0, 0, 0]) as u8).collect();
+    let piece = Piece {
+        points: &points,
+        cells: Cells::Lines(&lines),
+        point_data: vec![],
+        cell_data: vec![
+            DataArray {
+                name: "normal_stress_pa",
+                components: 1,
+                data: ArrayData::F64(&normal),
+            },
+            DataArray {
+                name: "shear_stress_pa",
+                components: 1,
+                data: ArrayData::F64(&shear),
+            },
+            DataArray {
+                name: "state",
+                components: 1,
+                data: ArrayData::U8(&state),
+            },
+            DataArray {
+                name: "periodic",
+                components: 1,
+                data: ArrayData::U8(&periodic),
+            },
+        ],
+    };
+    write_vtu(path, &piece)
+}
+
+/// Write `summary.json` atomically.
+pub fn write_summary(dir: &Path, summary: &serde_json::Value) -> std::io::Result<()> {
+    let mut text = serde_json::to_string_pretty(summary)?;
+    text.push('\n');
+    write_atomic(&dir.join("summary.json"), text.as_bytes())
+}

@@ -1,0 +1,311 @@
+//! A run: the plan built from a scenario, the loop over steps, and the
+//! measurements taken along the way.
+
+use glam::DVec3;
+use mca_core::{Axis, Simulation, Sym};
+use std::collections::BTreeMap;
+
+/// Timing of a wave front between two stations along an axis.
+#[derive(Clone, Debug)]
+pub struct WaveProbe {
+    /// The axis.
+    pub axis: Axis,
+    /// Elements of the two station slabs.
+    pub stations: [Vec<u32>; 2],
+    /// Positions of the stations along the axis [m].
+    pub x: [f64; 2],
+    /// Velocity level that marks the arrival [m/s] (signed).
+    pub level: f64,
+}
+
+/// What a run measures.
+#[derive(Clone, Debug, Default)]
+pub struct Measures {
+    /// Loading axis.
+    pub axis: Option<Axis>,
+    /// Group driven at the max end.
+    pub top: Option<usize>,
+    /// Group driven at the min end.
+    pub bottom: Option<usize>,
+    /// Cross-section normal to the axis [m²].
+    pub area: f64,
+    /// Elements of the middle third, for the lateral strain.
+    pub lateral: Vec<u32>,
+    /// Fit E and ν.
+    pub moduli: bool,
+    /// Time a wave.
+    pub wave: Option<WaveProbe>,
+}
+
+/// A ready run.
+#[derive(Clone, Debug)]
+pub struct Plan {
+    /// The simulation at step 0.
+    pub sim: Simulation,
+    /// Steps to run (at most).
+    pub n_steps: u64,
+    /// Stop when |axial strain| reaches this.
+    pub stop_strain: Option<f64>,
+    /// Steps between history rows.
+    pub history_every: u64,
+    /// Number of frames (0 for none).
+    pub frames: u64,
+    /// Write the pairs series too.
+    pub pair_frames: bool,
+    /// Measurements.
+    pub measures: Measures,
+    /// Ramp time of the loading (moduli are fitted after it) [s].
+    pub ramp: f64,
+}
+
+/// One row of history.
+#[derive(Clone, Debug, Default)]
+pub struct Row {
+    /// Time [s].
+    pub time: f64,
+    /// Step.
+    pub step: u64,
+    /// Axial strain (tension positive).
+    pub axial_strain: f64,
+    /// Lateral strain.
+    pub lateral_strain: f64,
+    /// Nominal axial stress [Pa] (tension positive).
+    pub nominal_stress: f64,
+    /// Volume-average stress [Pa].
+    pub stress: Sym,
+    /// Strain of the periodic cell.
+    pub cell_strain: [f64; 6],
+    /// Reaction of each group [N].
+    pub reactions: Vec<DVec3>,
+    /// Kinetic energy [J].
+    pub kinetic: f64,
+    /// Elastic energy [J].
+    pub elastic: f64,
+}
+
+/// Receives what a run produces.
+pub trait Observer {
+    /// A history row.
+    fn history(&mut self, sim: &Simulation, row: &Row) -> std::io::Result<()>;
+    /// A frame, `index` counting from 0.
+    fn frame(&mut self, sim: &Simulation, index: u64) -> std::io::Result<()>;
+    /// Progress of the run.
+    fn progress(&mut self, _step: u64, _n_steps: u64) {}
+}
+
+/// What a finished run reports.
+#[derive(Clone, Debug, Default)]
+pub struct Outcome {
+    /// Steps run.
+    pub steps: u64,
+    /// Wall time [s].
+    pub wall_time: f64,
+    /// Measured quantities, by the summary key.
+    pub measured: BTreeMap<String, f64>,
+    /// Why the run stopped.
+    pub stop_reason: String,
+}
+
+impl Plan {
+    /// Measure the current state.
+    pub fn row(&self, sim: &Simulation, gauge0: f64) -> Row {
+        let m = &self.measures;
+        let mut row = Row {
+            time: sim.time,
+            step: sim.steps,
+            stress: sim.average_stress(),
+            cell_strain: sim.cell.strain(),
+            reactions: (0..sim.groups.len()).map(|g| sim.reaction(g)).collect(),
+            kinetic: sim.kinetic_energy(),
+            elastic: sim.elastic_energy(),
+            ..Default::default()
+        };
+        if let Some(axis) = m.axis {
+            let a = axis.index();
+            let mut f = Vec::new();
+            if let Some(t) = m.top {
+                f.push(row.reactions[t][a]);
+            }
+            if let Some(b) = m.bottom {
+                f.push(-row.reactions[b][a]);
+            }
+            if !f.is_empty() && m.area > 0.0 {
+                row.nominal_stress = f.iter().sum::<f64>() / f.len() as f64 / m.area;
+            }
+            if gauge0 > 0.0 {
+                row.axial_strain = (self.gauge(sim) - gauge0) / gauge0;
+            }
+            row.lateral_strain = lateral_strain(sim, &m.lateral, a);
+        }
+        row
+    }
+
+    /// Distance along the axis between the top and bottom groups [m].
+    pub fn gauge(&self, sim: &Simulation) -> f64 {
+        let m = &self.measures;
+        match (m.axis, m.top, m.bottom) {
+            (Some(axis), Some(t), Some(b)) => {
+                (sim.group_position(t) - sim.group_position(b))[axis.index()]
+            }
+            _ => 0.0,
+        }
+    }
+
+    /// Run to the end, feeding the observer.
+    pub fn run(&mut self, obs: &mut dyn Observer) -> std::io::Result<Outcome> {
+        let start = std::time::Instant::now();
+        let gauge0 = self.gauge(&self.sim);
+        let frame_at = |k: u64| -> u64 {
+            if self.frames == 0 {
+                u64::MAX
+            } else {
+                (k as f64 * self.n_steps as f64 / self.frames as f64).round() as u64
+            }
+        };
+        let mut next_frame = 0u64;
+        let mut rows: Vec<Row> = Vec::new();
+        let mut wave_times: [Option<f64>; 2] = [None, None];
+        let mut wave_prev = [0.0f64; 2];
+        let mut stop_reason = "end of run".to_string();
+        let mut peak: Option<(f64, f64)> = None;
+        loop {
+            let step = self.sim.steps;
+            let last = step >= self.n_steps;
+            if step.is_multiple_of(self.history_every) || last {
+                let row = self.row(&self.sim, gauge0);
+                if peak.is_none_or(|(s, _)| row.nominal_stress.abs() > s) {
+                    peak = Some((row.nominal_stress.abs(), row.axial_strain));
+                }
+                obs.history(&self.sim, &row)?;
+                if let Some(limit) = self.stop_strain {
+                    if row.axial_strain.abs() >= limit && !last {
+                        stop_reason = format!("axial strain reached {limit}");
+                        rows.push(row);
+                        if next_frame <= self.frames {
+                            obs.frame(&self.sim, next_frame)?;
+                        }
+                        break;
+                    }
+                }
+                rows.push(row);
+            }
+            while next_frame <= self.frames && frame_at(next_frame) <= step {
+                obs.frame(&self.sim, next_frame)?;
+                next_frame += 1;
+            }
+            if last {
+                break;
+            }
+            self.sim.step();
+            if let Some(w) = &self.measures.wave {
+                let a = w.axis.index();
+                for s in 0..2 {
+                    let v = w.stations[s]
+                        .iter()
+                        .map(|&k| self.sim.elements.vel[k as usize][a])
+                        .sum::<f64>()
+                        / w.stations[s].len().max(1) as f64;
+                    if wave_times[s].is_none() && (v - w.level) * w.level.signum() >= 0.0 {
+                        let f = (w.level - wave_prev[s]) / (v - wave_prev[s]);
+                        wave_times[s] = Some(self.sim.time - self.sim.dt * (1.0 - f));
+                    }
+                    wave_prev[s] = v;
+                }
+            }
+            if self.sim.steps.is_multiple_of(64) {
+                obs.progress(self.sim.steps, self.n_steps);
+            }
+        }
+        let mut measured = BTreeMap::new();
+        if let (Some(w), [Some(t0), Some(t1)]) = (&self.measures.wave, wave_times) {
+            measured.insert(
+                "wave_speed_m_per_s".to_string(),
+                (w.x[1] - w.x[0]).abs() / (t1 - t0),
+            );
+        }
+        if self.measures.moduli {
+            let fit: Vec<&Row> = rows.iter().filter(|r| r.time > self.ramp).collect();
+            let (e, nu) = fit_moduli(&fit);
+            if let Some(e) = e {
+                measured.insert("youngs_modulus_pa".to_string(), e);
+            }
+            if let Some(nu) = nu {
+                measured.insert("poisson_ratio".to_string(), nu);
+            }
+        }
+        if self.measures.top.is_some() || self.measures.bottom.is_some() {
+            if let Some((s, e)) = peak {
+                measured.insert("peak_stress_pa".to_string(), s);
+                measured.insert("strain_at_peak".to_string(), e);
+            }
+        }
+        Ok(Outcome {
+            steps: self.sim.steps,
+            wall_time: start.elapsed().as_secs_f64(),
+            measured,
+            stop_reason,
+        })
+    }
+}
+
+/// Least-squares lateral strain of the elements `members`: Σ u·x / Σ x·x
+/// over their lateral displacements and positions.
+pub fn lateral_strain(sim: &Simulation, members: &[u32], axis: usize) -> f64 {
+    let e = &sim.elements;
+    let (mut num, mut den) = (0.0, 0.0);
+    for &k in members {
+        let k = k as usize;
+        let mut x = e.pos0[k];
+        let mut u = e.pos[k] - e.pos0[k];
+        x[axis] = 0.0;
+        u[axis] = 0.0;
+        num += u.dot(x);
+        den += x.dot(x);
+    }
+    if den > 0.0 {
+        num / den
+    } else {
+        0.0
+    }
+}
+
+/// Slope of y on x by least squares.
+pub fn slope(x: &[f64], y: &[f64]) -> Option<f64> {
+    let n = x.len() as f64;
+    if x.len() < 2 {
+        return None;
+    }
+    let (mx, my) = (x.iter().sum::<f64>() / n, y.iter().sum::<f64>() / n);
+    let sxx: f64 = x.iter().map(|a| (a - mx).powi(2)).sum();
+    if sxx <= 0.0 {
+        return None;
+    }
+    Some(
+        x.iter()
+            .zip(y)
+            .map(|(a, b)| (a - mx) * (b - my))
+            .sum::<f64>()
+            / sxx,
+    )
+}
+
+/// E from nominal stress against axial strain, ν from lateral against axial.
+pub fn fit_moduli(rows: &[&Row]) -> (Option<f64>, Option<f64>) {
+    let eps: Vec<f64> = rows.iter().map(|r| r.axial_strain).collect();
+    let sig: Vec<f64> = rows.iter().map(|r| r.nominal_stress).collect();
+    let lat: Vec<f64> = rows.iter().map(|r| r.lateral_strain).collect();
+    (slope(&eps, &sig), slope(&eps, &lat).map(|s| -s))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn slope_of_a_line() {
+        let x = [1.0, 2.0, 3.0, 4.0];
+        let y: Vec<f64> = x.iter().map(|v| 3.0 * v - 1.0).collect();
+        assert!((slope(&x, &y).unwrap() - 3.0).abs() < 1e-14);
+        assert_eq!(slope(&[1.0], &[2.0]), None);
+    }
+}
