@@ -26,6 +26,9 @@ pub fn fcc_box(n: usize) -> Simulation {
         density: 2400.0,
         youngs_modulus: 30e9,
         poisson_ratio: 0.2,
+        plasticity: None,
+        fracture: None,
+        friction: 0.0,
     };
     let n = spec.positions.len();
     let mut sim = Simulation::new(&spec, vec![mat], vec![0; n], 0.15).unwrap();

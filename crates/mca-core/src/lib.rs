@@ -8,9 +8,11 @@
 //! Everything is SI and `f64`. Equations and the reading taken of each are in
 //! `docs/model.md` of the repository.
 
+pub mod fracture;
 pub mod geometry;
 pub mod material;
 pub mod math;
+pub mod plasticity;
 
 pub use material::{ElasticConstants, Material};
 pub use math::Sym;

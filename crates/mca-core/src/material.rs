@@ -1,5 +1,7 @@
 //! Elastic material constants and the derived coefficients of the pair law.
 
+use crate::fracture::DruckerPrager;
+use crate::plasticity::Nikolaevsky;
 use serde::{Deserialize, Serialize};
 
 /// An isotropic elastic material.
@@ -13,6 +15,15 @@ pub struct Material {
     pub youngs_modulus: f64,
     /// Poisson's ratio [-], in (−1, 0.5).
     pub poisson_ratio: f64,
+    /// Element plasticity (None: elastic elements).
+    #[serde(default)]
+    pub plasticity: Option<Nikolaevsky>,
+    /// Fracture of bonded pairs (None: bonds never break).
+    #[serde(default)]
+    pub fracture: Option<DruckerPrager>,
+    /// Coulomb friction coefficient μ of unbonded contacts [-].
+    #[serde(default)]
+    pub friction: f64,
 }
 
 impl Material {
@@ -70,6 +81,7 @@ impl Material {
             d: self.many_body_coefficient(),
             nu: self.poisson_ratio,
             contact_modulus: self.p_wave_modulus(),
+            friction: self.friction,
         }
     }
 }
@@ -87,6 +99,8 @@ pub struct ElasticConstants {
     pub nu: f64,
     /// Normal stiffness of an unbonded contact, E_c = 2G + λ [Pa] (spec §1.11).
     pub contact_modulus: f64,
+    /// Coulomb friction coefficient of contacts [-].
+    pub friction: f64,
 }
 
 #[cfg(test)]
@@ -99,6 +113,9 @@ mod tests {
             density: 2500.0,
             youngs_modulus: 30e9,
             poisson_ratio: nu,
+            plasticity: None,
+            fracture: None,
+            friction: 0.0,
         }
     }
 

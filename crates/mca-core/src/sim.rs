@@ -7,7 +7,7 @@ use crate::loading::{Cell, Driver, Group};
 use crate::material::{ElasticConstants, Material};
 use crate::math::Sym;
 use crate::specimen::Specimen;
-use crate::state::{Elements, Pairs};
+use crate::state::{BreakEvent, Elements, EnergyBudget, PairState, Pairs};
 use crate::step::Workspace;
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
@@ -77,6 +77,14 @@ pub struct Simulation {
     pub dt: f64,
     /// Viscous damping rate on velocities and spins [1/s] (0 in dynamic runs).
     pub damping: f64,
+    /// Energy accounts.
+    pub energy: EnergyBudget,
+    /// Bonds broken in the last step (drained by the caller).
+    pub events: Vec<BreakEvent>,
+    /// Bonds broken so far.
+    pub broken_pairs: u64,
+    /// Number of unbonded (contact) pairs.
+    pub contacts: u64,
     #[serde(skip)]
     pub(crate) ws: Workspace,
 }
@@ -137,6 +145,10 @@ impl Simulation {
             volume: specimen.volumes.clone(),
             stress: vec![Sym::ZERO; n],
             material: material_of,
+            plastic_strain: vec![0.0; n],
+            plastic_volume: vec![0.0; n],
+            bonds0: vec![0; n],
+            broken: vec![0; n],
         };
         let jf = dimension.inertia_factor();
         for k in 0..n {
@@ -147,6 +159,24 @@ impl Simulation {
         let mut pairs = Pairs::default();
         for b in &specimen.bonds {
             pairs.push_bond(b.i, b.j, b.image, b.area, b.q_i, b.q_j, b.rvec);
+            el.bonds0[b.i as usize] += 1;
+            el.bonds0[b.j as usize] += 1;
+        }
+        // Scatter of pair strengths, one draw per pair in pair order.
+        for (m, mat) in materials.iter().enumerate() {
+            if let Some(f) = &mat.fracture {
+                if let Some(wm) = f.weibull_modulus {
+                    use rand::{Rng, SeedableRng};
+                    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(f.seed);
+                    for k in 0..pairs.len() {
+                        let u: f64 = rng.gen();
+                        if el.material[pairs.i[k] as usize] as usize == m {
+                            pairs.strength[k] =
+                                crate::fracture::drucker_prager::weibull_factor(u, wm);
+                        }
+                    }
+                }
+            }
         }
         let cmax = materials
             .iter()
@@ -165,6 +195,10 @@ impl Simulation {
             steps: 0,
             dt,
             damping: 0.0,
+            energy: EnergyBudget::default(),
+            events: Vec::new(),
+            broken_pairs: 0,
+            contacts: 0,
             ws: Workspace::default(),
         };
         sim.ws.rebuild(&sim.elements, &sim.pairs, &sim.materials);
@@ -226,24 +260,36 @@ impl Simulation {
         s
     }
 
-    /// Elastic energy stored in the pairs, Σ over sides of
-    /// ½ S q⁰ (σ ε + |τ|²/(2G)) [J] (spec §1.15 T6). Under the consistency
-    /// condition and a homogeneous strain it equals ½ σ:ε times the volume.
+    /// Elastic energy stored in the pairs [J]: Σ over bonded sides of
+    /// ½ S q⁰ (σ e + |τ|²/(2G)) with the elastic central strain
+    /// e = (σ − D σ_mean)/(2G) of the side's element, and over contacts
+    /// ½ S q⁰ (σ²/E_c + |τ|²/(2G)). For a homogeneous strain under the
+    /// consistency condition it equals ½ σ:ε times the volume (spec T6).
     pub fn elastic_energy(&self) -> f64 {
-        let p = &self.pairs;
         let consts = self.constants();
-        let mut s = 0.0;
-        for k in 0..p.len() {
-            let gi = consts[self.elements.material[p.i[k] as usize] as usize].g;
-            let gj = consts[self.elements.material[p.j[k] as usize] as usize].g;
-            s += 0.5
-                * p.area[k]
-                * (p.q_i[k]
-                    * (p.sigma_i[k] * p.eps_i[k] + p.tau_i[k].length_squared() / (2.0 * gi))
-                    + p.q_j[k]
-                        * (p.sigma_j[k] * p.eps_j[k] + p.tau_j[k].length_squared() / (2.0 * gj)));
-        }
-        s
+        (0..self.pairs.len())
+            .map(|k| self.pair_energy(k, &consts))
+            .sum()
+    }
+
+    /// Elastic energy of pair `k` [J] (see [`Simulation::elastic_energy`]).
+    pub fn pair_energy(&self, k: usize, consts: &[ElasticConstants]) -> f64 {
+        let p = &self.pairs;
+        let e = &self.elements;
+        let (i, j) = (p.i[k] as usize, p.j[k] as usize);
+        let (ci, cj) = (
+            &consts[e.material[i] as usize],
+            &consts[e.material[j] as usize],
+        );
+        let side = |c: &ElasticConstants, q: f64, sig: f64, tau: DVec3, mean: f64| -> f64 {
+            let normal = match p.state[k] {
+                PairState::Bonded => sig * (sig - c.d * mean) / (2.0 * c.g),
+                PairState::Contact => sig * sig / c.contact_modulus,
+            };
+            0.5 * p.area[k] * q * (normal + tau.length_squared() / (2.0 * c.g))
+        };
+        side(ci, p.q_i[k], p.sigma_i[k], p.tau_i[k], e.stress[i].mean())
+            + side(cj, p.q_j[k], p.sigma_j[k], p.tau_j[k], e.stress[j].mean())
     }
 
     /// Total linear momentum [kg·m/s] (relative to the imposed flow).

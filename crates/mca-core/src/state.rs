@@ -38,6 +38,14 @@ pub struct Elements {
     pub stress: Vec<Sym>,
     /// Material index.
     pub material: Vec<u16>,
+    /// Accumulated equivalent plastic strain ε^p_int [-].
+    pub plastic_strain: Vec<f64>,
+    /// Accumulated plastic volumetric strain θ^p [-].
+    pub plastic_volume: Vec<f64>,
+    /// Number of bonds at the start.
+    pub bonds0: Vec<u32>,
+    /// Number of bonds broken so far.
+    pub broken: Vec<u32>,
 }
 
 impl Elements {
@@ -50,6 +58,60 @@ impl Elements {
     pub fn is_empty(&self) -> bool {
         self.pos.is_empty()
     }
+
+    /// Damage of element `k`: the fraction of its initial bonds broken.
+    pub fn damage(&self, k: usize) -> f64 {
+        if self.bonds0[k] == 0 {
+            0.0
+        } else {
+            self.broken[k] as f64 / self.bonds0[k] as f64
+        }
+    }
+}
+
+/// How a bond broke, by the sign of the mean stress of its pair tensor.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum BreakMode {
+    /// σ_mean > 0 at the pair.
+    Tensile,
+    /// σ_mean ≤ 0 at the pair (shear-dominated).
+    Shear,
+}
+
+/// A bond that broke.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BreakEvent {
+    /// Time [s].
+    pub time: f64,
+    /// Step.
+    pub step: u64,
+    /// Pair index.
+    pub pair: u32,
+    /// First element.
+    pub i: u32,
+    /// Second element.
+    pub j: u32,
+    /// Contact point [m].
+    pub position: DVec3,
+    /// Tensile or shear-dominated.
+    pub mode: BreakMode,
+    /// Drucker–Prager equivalent stress at the break [Pa].
+    pub sigma_eq: f64,
+    /// Mean stress of the pair tensor [Pa].
+    pub mean_stress: f64,
+}
+
+/// Energies that leave or enter the elastic and kinetic store [J].
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct EnergyBudget {
+    /// Work done by the drivers.
+    pub external: f64,
+    /// Elastic energy removed by plastic corrections.
+    pub plastic: f64,
+    /// Elastic energy released by bond breaks.
+    pub fracture: f64,
+    /// Elastic energy removed by the friction cap of contacts.
+    pub friction: f64,
 }
 
 /// What a pair is.
@@ -58,6 +120,9 @@ impl Elements {
 pub enum PairState {
     /// Linked ("chemically bound"): the full many-body law.
     Bonded = 0,
+    /// Unbonded (a broken bond or a contact found by proximity): compression
+    /// only, with Coulomb friction (spec §1.11).
+    Contact = 1,
 }
 
 /// Per-pair state (spec §1.3). Both sides are stored.
@@ -85,10 +150,8 @@ pub struct Pairs {
     pub tau_i: Vec<DVec3>,
     /// Tangential stress vector, side j [Pa].
     pub tau_j: Vec<DVec3>,
-    /// Total central strain of element i in the pair, ε_ij [-].
-    pub eps_i: Vec<f64>,
-    /// Total central strain of element j in the pair, ε_ji [-].
-    pub eps_j: Vec<f64>,
+    /// Strength factor of the pair (Weibull scatter; 1 without scatter).
+    pub strength: Vec<f64>,
     /// State of each pair.
     pub state: Vec<PairState>,
 }
@@ -127,8 +190,7 @@ impl Pairs {
         self.sigma_j.push(0.0);
         self.tau_i.push(DVec3::ZERO);
         self.tau_j.push(DVec3::ZERO);
-        self.eps_i.push(0.0);
-        self.eps_j.push(0.0);
+        self.strength.push(1.0);
         self.state.push(PairState::Bonded);
     }
 }

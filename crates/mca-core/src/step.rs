@@ -29,28 +29,36 @@ use crate::law::elastic::{normal_split, tangential_split, SideParams};
 use crate::material::{ElasticConstants, Material};
 use crate::math::Sym;
 use crate::sim::{Dimension, Simulation};
-use crate::state::{Elements, Pairs};
+use crate::state::{BreakEvent, BreakMode, Elements, PairState, Pairs};
 use glam::DVec3;
 use rayon::prelude::*;
 use std::time::{Duration, Instant};
 
 const MIN_LEN: usize = 1024;
 
+/// Sum in fixed chunks, so that the result does not depend on the number of
+/// threads.
+pub fn det_sum(v: &[f64]) -> f64 {
+    let parts: Vec<f64> = v.par_chunks(4096).map(|c| c.iter().sum::<f64>()).collect();
+    parts.iter().sum()
+}
+
 /// Names of the timed stages, in order.
-pub const STAGE_NAMES: [&str; 6] = [
+pub const STAGE_NAMES: [&str; 7] = [
     "kick+drift",
     "pair kinematics",
     "volumetric predictor",
     "normal split",
     "element gather",
     "loading",
+    "plasticity+fracture",
 ];
 
 /// Wall time spent in each stage.
 #[derive(Clone, Debug, Default)]
 pub struct StageTimers {
     /// Accumulated time per stage, in the order of [`STAGE_NAMES`].
-    pub total: [Duration; 6],
+    pub total: [Duration; 7],
 }
 
 impl StageTimers {
@@ -84,6 +92,11 @@ pub struct Workspace {
     t_j: Vec<DVec3>,
     /// Mean-stress increment per element.
     dm: Vec<f64>,
+    /// Per-pair energy removed in a stage (friction, plasticity) [J].
+    de: Vec<f64>,
+    /// Per-element result of the plastic return: (M, σ'_mean, σ*_mean), or
+    /// None if the element stayed elastic.
+    plastic: Vec<Option<(f64, f64, f64)>>,
     /// 1 / (G_i q⁰_ji + G_j q⁰_ij) per pair, the denominator of the splits.
     inv_den: Vec<f64>,
     /// S q⁰_ij / r⁰ per pair: side i's weight in the volumetric and Love sums.
@@ -92,6 +105,10 @@ pub struct Workspace {
     w_j: Vec<f64>,
     /// Stage timers.
     pub timers: StageTimers,
+    /// Whether any material is plastic.
+    has_plasticity: bool,
+    /// Whether any material can fracture.
+    has_fracture: bool,
 }
 
 impl Workspace {
@@ -100,6 +117,8 @@ impl Workspace {
         let n = el.len();
         let np = pairs.len();
         self.consts = materials.iter().map(|m| m.elastic()).collect();
+        self.has_plasticity = materials.iter().any(|m| m.plasticity.is_some());
+        self.has_fracture = materials.iter().any(|m| m.fracture.is_some());
         let mut count = vec![0u32; n + 1];
         for p in 0..np {
             count[pairs.i[p] as usize + 1] += 1;
@@ -126,6 +145,8 @@ impl Workspace {
         self.t_i = vec![DVec3::ZERO; np];
         self.t_j = vec![DVec3::ZERO; np];
         self.dm = vec![0.0; n];
+        self.de = vec![0.0; np];
+        self.plastic = vec![None; n];
         self.inv_den = (0..np)
             .map(|p| {
                 let a = &self.consts[el.material[pairs.i[p] as usize] as usize];
@@ -194,8 +215,16 @@ impl Simulation {
         self.mean_corrector();
         self.normal_corrector();
         self.ws.timers.add(3, &mut clock);
-        self.gather_stress_force();
+        self.gather_stress_force(true);
         self.ws.timers.add(4, &mut clock);
+        if self.ws.has_plasticity {
+            self.plastic_return();
+            self.gather_stress_force(false);
+        }
+        if self.ws.has_fracture && self.fracture() {
+            self.gather_stress_force(false);
+        }
+        self.ws.timers.add(6, &mut clock);
         self.time += dt;
         self.steps += 1;
         self.half_kick();
@@ -233,16 +262,24 @@ impl Simulation {
                 continue;
             }
             let v = d.velocity_at(t);
+            let e = &mut self.elements;
             for &k in &self.groups[d.group].members {
                 let k = k as usize;
+                // The energy a driver puts in is the kinetic energy its
+                // overrides change (between them the dynamics is free).
+                let before = 0.5 * e.mass[k] * e.vel[k].length_squared()
+                    + 0.5 * e.inertia[k] * e.omega[k].length_squared();
                 for (a, c) in v.iter().enumerate() {
                     if let Some(c) = c {
-                        self.elements.vel[k][a] = *c;
+                        e.vel[k][a] = *c;
                     }
                 }
                 if d.fix_rotation {
-                    self.elements.omega[k] = DVec3::ZERO;
+                    e.omega[k] = DVec3::ZERO;
                 }
+                self.energy.external += 0.5 * e.mass[k] * e.vel[k].length_squared()
+                    + 0.5 * e.inertia[k] * e.omega[k].length_squared()
+                    - before;
             }
         }
     }
@@ -347,6 +384,7 @@ impl Simulation {
     /// Stage 4 (F13b): Δσ_mean ≈ K Δθ, Δθ_i = Σ_j S q⁰_ij Δr / (r⁰ Ω_i).
     fn volumetric_predictor(&mut self) {
         let e = &self.elements;
+        let state = &self.pairs.state;
         let ws = &mut self.ws;
         let (start, inc, dr, consts) = (&ws.inc_start, &ws.inc, &ws.dr, &ws.consts);
         let (w_i, w_j) = (&ws.w_i, &ws.w_j);
@@ -358,6 +396,9 @@ impl Simulation {
                 let mut s = 0.0;
                 for &c in &inc[start[k] as usize..start[k + 1] as usize] {
                     let q = (c >> 1) as usize;
+                    if state[q] != PairState::Bonded {
+                        continue;
+                    }
                     let w = if c & 1 == 0 { w_i[q] } else { w_j[q] };
                     s += w * dr[q];
                 }
@@ -385,6 +426,7 @@ impl Simulation {
     /// Stage 6 (F13c): Δσ_mean = (Love mean of the trial stresses) − σ_mean(n).
     fn mean_corrector(&mut self) {
         let e = &self.elements;
+        let state = &self.pairs.state;
         let plane = self.dimension == Dimension::PlaneStrain;
         let ws = &mut self.ws;
         let (start, inc, trial, r, consts) = (&ws.inc_start, &ws.inc, &ws.trial, &ws.r, &ws.consts);
@@ -398,6 +440,9 @@ impl Simulation {
                 for &c in &inc[start[k] as usize..start[k + 1] as usize] {
                     let q = (c >> 1) as usize;
                     // q_current S = (S q⁰/r⁰) r.
+                    if state[q] != PairState::Bonded {
+                        continue;
+                    }
                     let w = if c & 1 == 0 { w_i[q] } else { w_j[q] };
                     s += w * r[q] * trial[q];
                 }
@@ -414,39 +459,83 @@ impl Simulation {
             });
     }
 
-    /// Stage 7: the final normal split; pair tractions of both sides.
+    /// Stage 7: the final normal split of bonds, the contact law of
+    /// unbonded pairs (spec §1.11: compression only, σ̄ = E_c h/r⁰, Coulomb
+    /// cap on the shear), and the pair tractions of both sides.
     fn normal_corrector(&mut self) {
         let mat = &self.elements.material;
         let p = &mut self.pairs;
         let ws = &mut self.ws;
-        let (dr, dm, n, consts, inv_den) = (&ws.dr, &ws.dm, &ws.n, &ws.consts, &ws.inv_den);
-        let (pi, pj, qi, qj, taui, tauj) = (&p.i, &p.j, &p.q_i, &p.q_j, &p.tau_i, &p.tau_j);
+        let (dr, dm, n, r, consts, inv_den) =
+            (&ws.dr, &ws.dm, &ws.n, &ws.r, &ws.consts, &ws.inv_den);
+        let (pi, pj, qi, qj, state, area) = (&p.i, &p.j, &p.q_i, &p.q_j, &p.state, &p.area);
         (
             p.sigma_i.par_iter_mut(),
             p.sigma_j.par_iter_mut(),
-            p.eps_i.par_iter_mut(),
-            p.eps_j.par_iter_mut(),
+            p.tau_i.par_iter_mut(),
+            p.tau_j.par_iter_mut(),
             ws.t_i.par_iter_mut(),
             ws.t_j.par_iter_mut(),
+            ws.de.par_iter_mut(),
         )
             .into_par_iter()
             .with_min_len(MIN_LEN)
             .enumerate()
-            .for_each(|(k, (si, sj, ei, ej, ti, tj))| {
+            .for_each(|(k, (si, sj, taui, tauj, ti, tj, de))| {
                 let (i, j) = (pi[k] as usize, pj[k] as usize);
-                let sp = side_params(consts, mat[i], mat[j], qi[k], qj[k], inv_den[k]);
-                let s = normal_split(*si, *sj, dr[k], dm[i], dm[j], &sp);
-                *si = s.sigma;
-                *sj = s.sigma;
-                *ei += s.de_i;
-                *ej += s.de_j;
-                *ti = s.sigma * n[k] + taui[k];
-                *tj = s.sigma * n[k] + tauj[k];
+                let (mi, mj) = (mat[i], mat[j]);
+                match state[k] {
+                    PairState::Bonded => {
+                        let sp = side_params(consts, mi, mj, qi[k], qj[k], inv_den[k]);
+                        let s = normal_split(*si, *sj, dr[k], dm[i], dm[j], &sp);
+                        *si = s.sigma;
+                        *sj = s.sigma;
+                    }
+                    PairState::Contact => {
+                        let (a, b) = (&consts[mi as usize], &consts[mj as usize]);
+                        let r0 = qi[k] + qj[k];
+                        let h = r[k] - r0;
+                        if h < 0.0 {
+                            // Two half-lengths in series.
+                            let ec = r0 / (qi[k] / a.contact_modulus + qj[k] / b.contact_modulus);
+                            let sig = ec * h / r0;
+                            *si = sig;
+                            *sj = sig;
+                            let mu = 0.5 * (a.friction + b.friction);
+                            let tbar = 0.5 * (*taui + *tauj);
+                            let cap = mu * sig.abs();
+                            let t = tbar.length();
+                            if t > cap {
+                                let f = if t > 0.0 { cap / t } else { 0.0 };
+                                let (oi, oj) = (*taui, *tauj);
+                                *taui *= f;
+                                *tauj *= f;
+                                *de = 0.5
+                                    * area[k]
+                                    * (qi[k] * (oi.length_squared() - taui.length_squared())
+                                        / (2.0 * a.g)
+                                        + qj[k] * (oj.length_squared() - tauj.length_squared())
+                                            / (2.0 * b.g));
+                            }
+                        } else {
+                            *si = 0.0;
+                            *sj = 0.0;
+                            *taui = DVec3::ZERO;
+                            *tauj = DVec3::ZERO;
+                        }
+                    }
+                }
+                *ti = *si * n[k] + *taui;
+                *tj = *sj * n[k] + *tauj;
             });
+        if self.contacts > 0 {
+            self.energy.friction += det_sum(&self.ws.de);
+            self.ws.de.iter_mut().for_each(|v| *v = 0.0);
+        }
     }
 
     /// Stage 8: Love stresses, forces and torques; σ_zz in plane strain.
-    fn gather_stress_force(&mut self) {
+    fn gather_stress_force(&mut self, elastic_zz: bool) {
         let plane = self.dimension == Dimension::PlaneStrain;
         let p = &self.pairs;
         let ws = &self.ws;
@@ -494,7 +583,11 @@ impl Simulation {
                 }
                 let mut sig = love.scale(1.0 / vol[k]);
                 if plane {
-                    let nu = consts[mat[k] as usize].nu;
+                    let nu = if elastic_zz {
+                        consts[mat[k] as usize].nu
+                    } else {
+                        0.0
+                    };
                     let tr_old = st.0[0] + st.0[1];
                     sig.0[2] = st.0[2] + nu * (sig.0[0] + sig.0[1] - tr_old);
                     force.z = 0.0;
@@ -505,5 +598,170 @@ impl Simulation {
                 *f = force;
                 *m = torque;
             });
+    }
+
+    /// Plastic return of every yielding element (F22) and its correction
+    /// passed on to the element's side of each pair (F23); the elastic
+    /// energy the corrections remove is booked as plastic work.
+    fn plastic_return(&mut self) {
+        let materials = &self.materials;
+        let consts = &self.ws.consts;
+        let plane = self.dimension == Dimension::PlaneStrain;
+        let e = &mut self.elements;
+        let mat = &e.material;
+        (
+            e.stress.par_iter_mut(),
+            e.plastic_strain.par_iter_mut(),
+            e.plastic_volume.par_iter_mut(),
+            self.ws.plastic.par_iter_mut(),
+        )
+            .into_par_iter()
+            .with_min_len(MIN_LEN)
+            .enumerate()
+            .for_each(|(k, (st, ep, tp, out))| {
+                *out = None;
+                let Some(model) = &materials[mat[k] as usize].plasticity else {
+                    return;
+                };
+                let c = &consts[mat[k] as usize];
+                if let Some(r) = model.return_map(st, *ep, c.g, c.k) {
+                    let old_mean = st.mean();
+                    *st = crate::plasticity::nikolaevsky::corrected(st, &r);
+                    let _ = plane;
+                    *ep += r.dlambda;
+                    *tp += r.dtheta;
+                    *out = Some((r.m, r.mean, old_mean));
+                }
+            });
+        if self.ws.plastic.iter().all(|p| p.is_none()) {
+            return;
+        }
+        let plastic = &self.ws.plastic;
+        let e = &self.elements;
+        let p = &mut self.pairs;
+        let (pi, pj, qi, qj, area, state) = (&p.i, &p.j, &p.q_i, &p.q_j, &p.area, &p.state);
+        let n = &self.ws.n;
+        (
+            p.sigma_i.par_iter_mut(),
+            p.sigma_j.par_iter_mut(),
+            p.tau_i.par_iter_mut(),
+            p.tau_j.par_iter_mut(),
+            self.ws.t_i.par_iter_mut(),
+            self.ws.t_j.par_iter_mut(),
+            self.ws.de.par_iter_mut(),
+        )
+            .into_par_iter()
+            .with_min_len(MIN_LEN)
+            .enumerate()
+            .for_each(|(k, (si, sj, taui, tauj, ti, tj, de))| {
+                let (i, j) = (pi[k] as usize, pj[k] as usize);
+                if state[k] != PairState::Bonded || (plastic[i].is_none() && plastic[j].is_none()) {
+                    return;
+                }
+                let mut removed = 0.0;
+                for (el, q, s, t) in [
+                    (i, qi[k], &mut *si, &mut *taui),
+                    (j, qj[k], &mut *sj, &mut *tauj),
+                ] {
+                    if let Some((m, mean, old)) = plastic[el] {
+                        let c = &consts[e.material[el] as usize];
+                        let energy = |s: f64, t: DVec3, mean: f64| {
+                            0.5 * area[k] * q * (s * (s - c.d * mean) + t.length_squared())
+                                / (2.0 * c.g)
+                        };
+                        let before = energy(*s, *t, old);
+                        *s = mean + m * (*s - old);
+                        *t *= m;
+                        removed += before - energy(*s, *t, mean);
+                    }
+                }
+                *de = removed;
+                *ti = *si * n[k] + *taui;
+                *tj = *sj * n[k] + *tauj;
+            });
+        self.energy.plastic += det_sum(&self.ws.de);
+        self.ws.de.iter_mut().for_each(|v| *v = 0.0);
+    }
+
+    /// Drucker–Prager fracture of bonded pairs (F24, F25) on the element
+    /// stresses after plasticity. A broken pair becomes a contact: its
+    /// tensile stress is released and its shear capped at μ|σ̄| (spec §3.3,
+    /// §1.12). Returns whether any pair broke.
+    fn fracture(&mut self) -> bool {
+        let materials = &self.materials;
+        let e = &self.elements;
+        let p = &self.pairs;
+        let found: Vec<(usize, f64, f64)> = (0..p.len())
+            .into_par_iter()
+            .with_min_len(MIN_LEN)
+            .filter_map(|k| {
+                if p.state[k] != PairState::Bonded {
+                    return None;
+                }
+                let (i, j) = (p.i[k] as usize, p.j[k] as usize);
+                let dp = materials[e.material[i] as usize]
+                    .fracture
+                    .as_ref()
+                    .or(materials[e.material[j] as usize].fracture.as_ref())?;
+                let t = crate::fracture::drucker_prager::pair_tensor(
+                    &e.stress[i],
+                    &e.stress[j],
+                    p.q_i[k],
+                    p.q_j[k],
+                );
+                let seq = dp.equivalent_stress(&t);
+                (seq >= dp.compressive_strength * p.strength[k]).then_some((k, seq, t.mean()))
+            })
+            .collect();
+        if found.is_empty() {
+            return false;
+        }
+        let consts = self.ws.consts.clone();
+        for (k, seq, mean) in found {
+            let before = self.pair_energy(k, &consts);
+            let p = &mut self.pairs;
+            let (i, j) = (p.i[k] as usize, p.j[k] as usize);
+            p.state[k] = PairState::Contact;
+            let sig = (0.5 * (p.sigma_i[k] + p.sigma_j[k])).min(0.0);
+            p.sigma_i[k] = sig;
+            p.sigma_j[k] = sig;
+            let mu = 0.5
+                * (consts[self.elements.material[i] as usize].friction
+                    + consts[self.elements.material[j] as usize].friction);
+            let t = (0.5 * (p.tau_i[k] + p.tau_j[k])).length();
+            let cap = mu * sig.abs();
+            if t > cap {
+                let f = if t > 0.0 { cap / t } else { 0.0 };
+                p.tau_i[k] *= f;
+                p.tau_j[k] *= f;
+            }
+            let nk = self.ws.n[k];
+            self.ws.t_i[k] = sig * nk + p.tau_i[k];
+            self.ws.t_j[k] = sig * nk + p.tau_j[k];
+            let (qi, rv) = (p.q_i[k], p.rvec[k]);
+            let frac = qi / (qi + p.q_j[k]);
+            self.energy.fracture += before - self.pair_energy(k, &consts);
+            self.elements.broken[i] += 1;
+            self.elements.broken[j] += 1;
+            self.contacts += 1;
+            self.broken_pairs += 1;
+            let xi = self.elements.pos[i];
+            self.events.push(BreakEvent {
+                time: self.time + self.dt,
+                step: self.steps + 1,
+                pair: k as u32,
+                i: i as u32,
+                j: j as u32,
+                position: xi + frac * rv,
+                mode: if mean > 0.0 {
+                    BreakMode::Tensile
+                } else {
+                    BreakMode::Shear
+                },
+                sigma_eq: seq,
+                mean_stress: mean,
+            });
+        }
+        true
     }
 }

@@ -381,6 +381,9 @@ pub fn build(text: &str, file: &str) -> Result<Built, ScenarioError> {
         density,
         youngs_modulus: young,
         poisson_ratio: nu,
+        plasticity: None,
+        fracture: None,
+        friction: 0.0,
     };
     let limit = stability_limit(&material, Dimension::Three);
     if kappa > limit {

@@ -1,5 +1,6 @@
 //! Packings: lattices, jitter, contact areas and element volumes.
 
+pub mod cells;
 pub mod closure;
 pub mod lattice;
 

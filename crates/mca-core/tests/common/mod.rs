@@ -12,6 +12,9 @@ pub fn material(nu: f64) -> Material {
         density: 2500.0,
         youngs_modulus: 30e9,
         poisson_ratio: nu,
+        plasticity: None,
+        fracture: None,
+        friction: 0.0,
     }
 }
 

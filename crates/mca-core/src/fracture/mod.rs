@@ -1,0 +1,5 @@
+//! Fracture criteria of pairs.
+
+pub mod drucker_prager;
+
+pub use drucker_prager::DruckerPrager;

@@ -1,0 +1,5 @@
+//! Element plasticity models.
+
+pub mod nikolaevsky;
+
+pub use nikolaevsky::{Hardening, Nikolaevsky, Return};
