@@ -168,6 +168,7 @@ fn run(
         .build()
         .map_err(|e| failed(format!("cannot start {threads} threads: {e}")))?;
     let mut plan = built.plan;
+    let fracture = plan.sim.materials.iter().any(|m| m.fracture.is_some());
     let n_steps = plan.n_steps;
     let mut writer = RunWriter::new(
         &dir,
@@ -191,7 +192,7 @@ fn run(
     };
     let outcome = pool
         .install(|| plan.run(&mut writer))
-        .and_then(|o| writer.finish().map(|_| o))
+        .and_then(|o| writer.finish(fracture).map(|_| o))
         .map_err(|e| failed(format!("writing outputs in {} failed: {e}", dir.display())))?;
     if let Some(b) = bar {
         b.finish_and_clear();

@@ -20,7 +20,7 @@ fn stderr(o: &Output) -> String {
 }
 
 const BAD: &[(&str, &str)] = &[
-    ("unknown-key", "unknown-key.toml:5: material.stiffness: unknown key `stiffness`, expected one of `name`, `density`, `youngs_modulus`, `poisson_ratio`"),
+    ("unknown-key", "unknown-key.toml:5: material.stiffness: unknown key `stiffness`, expected one of `name`, `density`, `youngs_modulus`, `poisson_ratio`, `friction`, `plasticity`, `fracture`"),
     ("wrong-type", "wrong-type.toml:3: material.youngs_modulus: invalid type: boolean `true`, expected a number (SI) or a string with a unit such as \"30 GPa\""),
     ("missing-density", "missing-density.toml:1: material: missing key `density`"),
     ("poisson-ratio-half", "poisson-ratio-half.toml:4: material.poisson_ratio = 0.5: must be greater than -1 and less than 0.5"),

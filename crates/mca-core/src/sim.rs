@@ -85,6 +85,9 @@ pub struct Simulation {
     pub broken_pairs: u64,
     /// Number of unbonded (contact) pairs.
     pub contacts: u64,
+    /// Reaction of each driver's group at the last step [N] (for the
+    /// trapezoid rule of the external work).
+    pub driver_reactions: Vec<DVec3>,
     #[serde(skip)]
     pub(crate) ws: Workspace,
 }
@@ -145,6 +148,7 @@ impl Simulation {
             volume: specimen.volumes.clone(),
             stress: vec![Sym::ZERO; n],
             material: material_of,
+            bond_trace: vec![0.0; n],
             plastic_strain: vec![0.0; n],
             plastic_volume: vec![0.0; n],
             bonds0: vec![0; n],
@@ -199,6 +203,7 @@ impl Simulation {
             events: Vec::new(),
             broken_pairs: 0,
             contacts: 0,
+            driver_reactions: Vec::new(),
             ws: Workspace::default(),
         };
         sim.ws.rebuild(&sim.elements, &sim.pairs, &sim.materials);
@@ -272,6 +277,19 @@ impl Simulation {
             .sum()
     }
 
+    /// Mean stress of the bonds of element `k` alone [Pa]: what the
+    /// many-body term of its bonds follows (contacts left out).
+    pub fn bond_mean(&self, k: usize) -> f64 {
+        let tr = self.elements.bond_trace[k];
+        match self.dimension {
+            Dimension::Three => tr / 3.0,
+            Dimension::PlaneStrain => {
+                let nu = self.materials[self.elements.material[k] as usize].poisson_ratio;
+                (1.0 + nu) * tr / 3.0
+            }
+        }
+    }
+
     /// Elastic energy of pair `k` [J] (see [`Simulation::elastic_energy`]).
     pub fn pair_energy(&self, k: usize, consts: &[ElasticConstants]) -> f64 {
         let p = &self.pairs;
@@ -288,8 +306,8 @@ impl Simulation {
             };
             0.5 * p.area[k] * q * (normal + tau.length_squared() / (2.0 * c.g))
         };
-        side(ci, p.q_i[k], p.sigma_i[k], p.tau_i[k], e.stress[i].mean())
-            + side(cj, p.q_j[k], p.sigma_j[k], p.tau_j[k], e.stress[j].mean())
+        side(ci, p.q_i[k], p.sigma_i[k], p.tau_i[k], self.bond_mean(i))
+            + side(cj, p.q_j[k], p.sigma_j[k], p.tau_j[k], self.bond_mean(j))
     }
 
     /// Total linear momentum [kg·m/s] (relative to the imposed flow).

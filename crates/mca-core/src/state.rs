@@ -38,6 +38,9 @@ pub struct Elements {
     pub stress: Vec<Sym>,
     /// Material index.
     pub material: Vec<u16>,
+    /// Trace of the Love sum over the element's bonded pairs only (in-plane
+    /// in 2D) [Pa]: the reference of the next step's mean-stress corrector.
+    pub bond_trace: Vec<f64>,
     /// Accumulated equivalent plastic strain ε^p_int [-].
     pub plastic_strain: Vec<f64>,
     /// Accumulated plastic volumetric strain θ^p [-].

@@ -92,8 +92,11 @@ pub struct Workspace {
     t_j: Vec<DVec3>,
     /// Mean-stress increment per element.
     dm: Vec<f64>,
-    /// Per-pair energy removed in a stage (friction, plasticity) [J].
+    /// Per-pair energy dissipated in a stage (plasticity) [J].
     de: Vec<f64>,
+    /// Per-pair energy dissipated by friction in a step [J].
+    de_fric: Vec<f64>,
+
     /// Per-element result of the plastic return: (M, σ'_mean, σ*_mean), or
     /// None if the element stayed elastic.
     plastic: Vec<Option<(f64, f64, f64)>>,
@@ -146,7 +149,9 @@ impl Workspace {
         self.t_j = vec![DVec3::ZERO; np];
         self.dm = vec![0.0; n];
         self.de = vec![0.0; np];
+        self.de_fric = vec![0.0; np];
         self.plastic = vec![None; n];
+
         self.inv_den = (0..np)
             .map(|p| {
                 let a = &self.consts[el.material[pairs.i[p] as usize] as usize];
@@ -221,10 +226,18 @@ impl Simulation {
             self.plastic_return();
             self.gather_stress_force(false);
         }
-        if self.ws.has_fracture && self.fracture() {
-            self.gather_stress_force(false);
+        if self.ws.has_fracture {
+            // The energy a break releases includes what the other bonds of
+            // the two elements lose with their many-body term, so it is
+            // booked as the change of the whole elastic energy.
+            let before = self.elastic_energy();
+            if self.fracture() {
+                self.gather_stress_force(false);
+                self.energy.fracture += before - self.elastic_energy();
+            }
         }
         self.ws.timers.add(6, &mut clock);
+        self.external_work(t_half);
         self.time += dt;
         self.steps += 1;
         self.half_kick();
@@ -265,10 +278,6 @@ impl Simulation {
             let e = &mut self.elements;
             for &k in &self.groups[d.group].members {
                 let k = k as usize;
-                // The energy a driver puts in is the kinetic energy its
-                // overrides change (between them the dynamics is free).
-                let before = 0.5 * e.mass[k] * e.vel[k].length_squared()
-                    + 0.5 * e.inertia[k] * e.omega[k].length_squared();
                 for (a, c) in v.iter().enumerate() {
                     if let Some(c) = c {
                         e.vel[k][a] = *c;
@@ -277,9 +286,47 @@ impl Simulation {
                 if d.fix_rotation {
                     e.omega[k] = DVec3::ZERO;
                 }
-                self.energy.external += 0.5 * e.mass[k] * e.vel[k].length_squared()
-                    + 0.5 * e.inertia[k] * e.omega[k].length_squared()
-                    - before;
+            }
+        }
+    }
+
+    /// Work of the drivers over the step: the trapezoid rule on the reaction
+    /// along each prescribed component times the prescribed velocity at the
+    /// half step, plus the change of the driven elements' own kinetic energy
+    /// in those components.
+    fn external_work(&mut self, t_half: f64) {
+        if self.drivers.is_empty() {
+            return;
+        }
+        if self.driver_reactions.len() != self.drivers.len() {
+            self.driver_reactions = vec![DVec3::ZERO; self.drivers.len()];
+        }
+        let dt = self.dt;
+        for (n, d) in self.drivers.iter().enumerate() {
+            let r_new = if d.active(t_half) {
+                self.reaction(d.group)
+            } else {
+                DVec3::ZERO
+            };
+            let r_old = std::mem::replace(&mut self.driver_reactions[n], r_new);
+            if !d.active(t_half) {
+                continue;
+            }
+            let (v_half, v0, v1) = (
+                d.velocity_at(t_half),
+                d.velocity_at(self.time),
+                d.velocity_at(self.time + dt),
+            );
+            let mass: f64 = self.groups[d.group]
+                .members
+                .iter()
+                .map(|&k| self.elements.mass[k as usize])
+                .sum();
+            for a in 0..3 {
+                if let (Some(vh), Some(a0), Some(a1)) = (v_half[a], v0[a], v1[a]) {
+                    self.energy.external +=
+                        0.5 * (r_old[a] + r_new[a]) * vh * dt + 0.5 * mass * (a1 * a1 - a0 * a0);
+                }
             }
         }
     }
@@ -323,7 +370,7 @@ impl Simulation {
         let ws = &mut self.ws;
         let (consts, inv_den) = (&ws.consts, &ws.inv_den);
         let p = &mut self.pairs;
-        let (pi, pj, img, qi, qj) = (&p.i, &p.j, &p.image, &p.q_i, &p.q_j);
+        let (pi, pj, img, qi, qj, area) = (&p.i, &p.j, &p.image, &p.q_i, &p.q_j, &p.area);
         (
             p.tau_i.par_iter_mut(),
             p.tau_j.par_iter_mut(),
@@ -331,11 +378,12 @@ impl Simulation {
             ws.dr.par_iter_mut(),
             ws.r.par_iter_mut(),
             ws.n.par_iter_mut(),
+            ws.de.par_iter_mut(),
         )
             .into_par_iter()
             .with_min_len(MIN_LEN)
             .enumerate()
-            .for_each(|(k, (ti, tj, rv, dr, r, n))| {
+            .for_each(|(k, (ti, tj, rv, dr, r, n, de))| {
                 let (i, j) = (pi[k] as usize, pj[k] as usize);
                 let im = img[k];
                 let mut rnew = pos[j] - pos[i];
@@ -371,6 +419,13 @@ impl Simulation {
                 let du = rnew - rold - rot;
                 let dl = du - du.dot(n_new) * n_new;
                 let sp = side_params(consts, mat[i], mat[j], q_i, q_j, inv_den[k]);
+                if a != b {
+                    let (ea, eb) = tangential_split(a, b, DVec3::ZERO, &sp);
+                    let u = |q: f64, g: f64, t: DVec3| area[k] * q / (4.0 * g) * t.length_squared();
+                    *de += u(q_i, sp.g_i, a) + u(q_j, sp.g_j, b)
+                        - u(q_i, sp.g_i, ea)
+                        - u(q_j, sp.g_j, eb);
+                }
                 let (a, b) = tangential_split(a, b, dl, &sp);
                 *ti = a;
                 *tj = b;
@@ -446,16 +501,16 @@ impl Simulation {
                     let w = if c & 1 == 0 { w_i[q] } else { w_j[q] };
                     s += w * r[q] * trial[q];
                 }
-                let tr = s / e.volume[k];
-                let old = &e.stress[k];
-                let m_trial = if plane {
-                    let nu = consts[e.material[k] as usize].nu;
-                    let tr2 = old.0[0] + old.0[1];
-                    (tr + old.0[2] + nu * (tr - tr2)) / 3.0
+                // The increment of the bonds' own Love mean: contacts are
+                // left out of both ends (spec F13b/F13c), otherwise an
+                // opening crack would pump tension into the remaining bonds.
+                let dtr = s / e.volume[k] - e.bond_trace[k];
+                *dm = if plane {
+                    // σ_zz follows the in-plane trace with ν (spec §1.9).
+                    (1.0 + consts[e.material[k] as usize].nu) * dtr / 3.0
                 } else {
-                    tr / 3.0
+                    dtr / 3.0
                 };
-                *dm = m_trial - old.mean();
             });
     }
 
@@ -464,6 +519,18 @@ impl Simulation {
     /// cap on the shear), and the pair tractions of both sides.
     fn normal_corrector(&mut self) {
         let mat = &self.elements.material;
+        let (bt, plane) = (
+            &self.elements.bond_trace,
+            self.dimension == Dimension::PlaneStrain,
+        );
+        let nus: Vec<f64> = self.ws.consts.iter().map(|c| c.nu).collect();
+        let bond_mean = |k: usize| {
+            if plane {
+                (1.0 + nus[mat[k] as usize]) * bt[k] / 3.0
+            } else {
+                bt[k] / 3.0
+            }
+        };
         let p = &mut self.pairs;
         let ws = &mut self.ws;
         let (dr, dm, n, r, consts, inv_den) =
@@ -477,16 +544,31 @@ impl Simulation {
             ws.t_i.par_iter_mut(),
             ws.t_j.par_iter_mut(),
             ws.de.par_iter_mut(),
+            ws.de_fric.par_iter_mut(),
         )
             .into_par_iter()
             .with_min_len(MIN_LEN)
             .enumerate()
-            .for_each(|(k, (si, sj, taui, tauj, ti, tj, de))| {
+            .for_each(|(k, (si, sj, taui, tauj, ti, tj, de, dfric))| {
                 let (i, j) = (pi[k] as usize, pj[k] as usize);
                 let (mi, mj) = (mat[i], mat[j]);
                 match state[k] {
                     PairState::Bonded => {
                         let sp = side_params(consts, mi, mj, qi[k], qj[k], inv_den[k]);
+                        if *si != *sj {
+                            // Sides left unequal by a one-sided plastic
+                            // correction are pulled together by the split;
+                            // the energy that takes is booked as plastic.
+                            let eq = normal_split(*si, *sj, 0.0, 0.0, 0.0, &sp).sigma;
+                            let (mbi, mbj) = (bond_mean(i), bond_mean(j));
+                            let u = |q: f64, g: f64, d: f64, s: f64, m: f64| {
+                                area[k] * q / (4.0 * g) * (s * s - d * s * m)
+                            };
+                            *de += u(sp.q_i, sp.g_i, sp.d_i, *si, mbi)
+                                + u(sp.q_j, sp.g_j, sp.d_j, *sj, mbj)
+                                - u(sp.q_i, sp.g_i, sp.d_i, eq, mbi)
+                                - u(sp.q_j, sp.g_j, sp.d_j, eq, mbj);
+                        }
                         let s = normal_split(*si, *sj, dr[k], dm[i], dm[j], &sp);
                         *si = s.sigma;
                         *sj = s.sigma;
@@ -507,15 +589,16 @@ impl Simulation {
                             let t = tbar.length();
                             if t > cap {
                                 let f = if t > 0.0 { cap / t } else { 0.0 };
-                                let (oi, oj) = (*taui, *tauj);
+                                // Coulomb slip dissipates τ_new·Δl_slip: with
+                                // the side compliance q/(2G) that is
+                                // S q/(2G) |τ*|² f (1 − f) per side (the
+                                // predictor τ* itself never did work).
+                                let w = f * (1.0 - f) * area[k];
+                                *dfric = w
+                                    * (qi[k] * taui.length_squared() / (2.0 * a.g)
+                                        + qj[k] * tauj.length_squared() / (2.0 * b.g));
                                 *taui *= f;
                                 *tauj *= f;
-                                *de = 0.5
-                                    * area[k]
-                                    * (qi[k] * (oi.length_squared() - taui.length_squared())
-                                        / (2.0 * a.g)
-                                        + qj[k] * (oj.length_squared() - tauj.length_squared())
-                                            / (2.0 * b.g));
                             }
                         } else {
                             *si = 0.0;
@@ -528,9 +611,18 @@ impl Simulation {
                 *ti = *si * n[k] + *taui;
                 *tj = *sj * n[k] + *tauj;
             });
-        if self.contacts > 0 {
-            self.energy.friction += det_sum(&self.ws.de);
+        if self.ws.has_plasticity {
+            // Equalization of sides (after plastic corrections) and the
+            // pass-A tangential equalization share the buffer with friction.
+            let lost = det_sum(&self.ws.de);
+            let fric = det_sum(&self.ws.de_fric);
+            self.energy.plastic += lost;
+            self.energy.friction += fric;
             self.ws.de.iter_mut().for_each(|v| *v = 0.0);
+            self.ws.de_fric.iter_mut().for_each(|v| *v = 0.0);
+        } else if self.contacts > 0 {
+            self.energy.friction += det_sum(&self.ws.de_fric);
+            self.ws.de_fric.iter_mut().for_each(|v| *v = 0.0);
         }
     }
 
@@ -551,15 +643,18 @@ impl Simulation {
         let (w_i, w_j) = (&ws.w_i, &ws.w_j);
         let e = &mut self.elements;
         let (vol, mat) = (&e.volume, &e.material);
+        let state = &p.state;
         (
             e.stress.par_iter_mut(),
             e.force.par_iter_mut(),
             e.torque.par_iter_mut(),
+            e.bond_trace.par_iter_mut(),
         )
             .into_par_iter()
             .with_min_len(MIN_LEN)
             .enumerate()
-            .for_each(|(k, (st, f, m))| {
+            .for_each(|(k, (st, f, m, bt))| {
+                let mut bonded_trace = 0.0;
                 let mut love = Sym::ZERO;
                 let mut force = DVec3::ZERO;
                 let mut torque = DVec3::ZERO;
@@ -580,6 +675,9 @@ impl Simulation {
                     force += if side_j { -fp } else { fp };
                     torque += (qcs / s) * nn.cross(fp);
                     love = love.add(&Sym::sym_outer(nn, ts).scale(qcs));
+                    if state[q] == PairState::Bonded {
+                        bonded_trace += qcs * nn.dot(ts);
+                    }
                 }
                 let mut sig = love.scale(1.0 / vol[k]);
                 if plane {
@@ -595,6 +693,7 @@ impl Simulation {
                     torque.y = 0.0;
                 }
                 *st = sig;
+                *bt = bonded_trace / vol[k];
                 *f = force;
                 *m = torque;
             });
@@ -627,6 +726,7 @@ impl Simulation {
                 if let Some(r) = model.return_map(st, *ep, c.g, c.k) {
                     let old_mean = st.mean();
                     *st = crate::plasticity::nikolaevsky::corrected(st, &r);
+
                     let _ = plane;
                     *ep += r.dlambda;
                     *tp += r.dtheta;
@@ -636,6 +736,10 @@ impl Simulation {
         if self.ws.plastic.iter().all(|p| p.is_none()) {
             return;
         }
+
+        let bond_means: Vec<f64> = (0..self.elements.len())
+            .map(|k| self.bond_mean(k))
+            .collect();
         let plastic = &self.ws.plastic;
         let e = &self.elements;
         let p = &mut self.pairs;
@@ -665,14 +769,18 @@ impl Simulation {
                 ] {
                     if let Some((m, mean, old)) = plastic[el] {
                         let c = &consts[e.material[el] as usize];
-                        let energy = |s: f64, t: DVec3, mean: f64| {
-                            0.5 * area[k] * q * (s * (s - c.d * mean) + t.length_squared())
-                                / (2.0 * c.g)
-                        };
-                        let before = energy(*s, *t, old);
-                        *s = mean + m * (*s - old);
+                        // The bonds' own mean moves with the element's.
+                        let (mb0, mb1) = (bond_means[el], bond_means[el] + mean - old);
+                        let (s0, t0) = (*s, *t);
+                        *s = mean + m * (s0 - old);
                         *t *= m;
-                        removed += before - energy(*s, *t, mean);
+                        // Dissipation of a return, 2 B(new, trial − new) with
+                        // B the bilinear form of the side energy
+                        // (S q/4G)(σ² − D σ m + |τ|²): the trial itself never
+                        // did work, only the corrected stress did.
+                        let (ds, dmb, dt) = (s0 - *s, mb0 - mb1, t0 - *t);
+                        removed += area[k] * q / (2.0 * c.g)
+                            * (*s * ds - 0.5 * c.d * (*s * dmb + mb1 * ds) + t.dot(dt));
                     }
                 }
                 *de = removed;
@@ -718,11 +826,27 @@ impl Simulation {
         }
         let consts = self.ws.consts.clone();
         for (k, seq, mean) in found {
-            let before = self.pair_energy(k, &consts);
             let p = &mut self.pairs;
             let (i, j) = (p.i[k] as usize, p.j[k] as usize);
             p.state[k] = PairState::Contact;
             let sig = (0.5 * (p.sigma_i[k] + p.sigma_j[k])).min(0.0);
+            // The contact starts from the bond's normal stress: its
+            // reference length is set so that E_c h/r⁰ = σ̄ now (zero overlap
+            // for a bond that broke in tension), so the switch of law makes
+            // no jump of force and creates no energy.
+            {
+                let (ci, cj) = (
+                    &consts[self.elements.material[i] as usize],
+                    &consts[self.elements.material[j] as usize],
+                );
+                let r0 = p.q_i[k] + p.q_j[k];
+                let ec = r0 / (p.q_i[k] / ci.contact_modulus + p.q_j[k] / cj.contact_modulus);
+                let r = self.ws.r[k];
+                let scale = r / (1.0 + sig / ec) / r0;
+                p.q_i[k] *= scale;
+                p.q_j[k] *= scale;
+                self.ws.inv_den[k] = 1.0 / (ci.g * p.q_j[k] + cj.g * p.q_i[k]);
+            }
             p.sigma_i[k] = sig;
             p.sigma_j[k] = sig;
             let mu = 0.5
@@ -740,7 +864,7 @@ impl Simulation {
             self.ws.t_j[k] = sig * nk + p.tau_j[k];
             let (qi, rv) = (p.q_i[k], p.rvec[k]);
             let frac = qi / (qi + p.q_j[k]);
-            self.energy.fracture += before - self.pair_energy(k, &consts);
+
             self.elements.broken[i] += 1;
             self.elements.broken[j] += 1;
             self.contacts += 1;

@@ -4,8 +4,10 @@
 use crate::scenario::{parse, Checker, Quantity, ScenarioError, ScenarioFile, VectorSection};
 use crate::units::Dim;
 use glam::{DMat3, DVec3};
+use mca_core::fracture::DruckerPrager;
 use mca_core::geometry::GeometryReport;
 use mca_core::loading::{Driver, Group, Selection};
+use mca_core::plasticity::{Hardening, Nikolaevsky};
 use mca_core::sim::{stability_limit, SimError};
 use mca_core::specimen::SpecimenError;
 use mca_core::{Axis, Dimension, Lattice, Material, Shape, Simulation, Specimen, SpecimenSpec};
@@ -117,6 +119,17 @@ pub fn build(text: &str, file: &str) -> Result<Built, ScenarioError> {
         |v| v > -1.0 && v < 0.5,
         "must be greater than -1 and less than 0.5",
     );
+
+    let friction = c.optional(
+        &m.friction,
+        "material.friction",
+        Dim::Dimensionless,
+        0.5,
+        |v| v >= 0.0,
+        "must not be negative",
+    );
+    let plasticity = m.plasticity.as_ref().and_then(|p| plasticity(&mut c, p));
+    let fracture = m.fracture.as_ref().and_then(|f| fracture(&mut c, f));
 
     // Specimen.
     let s = sf.specimen.get_ref().clone();
@@ -372,18 +385,24 @@ pub fn build(text: &str, file: &str) -> Result<Built, ScenarioError> {
         Some(jitter),
         Some(kappa),
         Some(damping),
-    ) = (density, young, nu, d, shape, jitter, kappa, damping)
+        Some(friction),
+    ) = (
+        density, young, nu, d, shape, jitter, kappa, damping, friction,
+    )
     else {
         return Err(c.finish(file).unwrap_err());
     };
+    if !c.problems.is_empty() {
+        return Err(c.finish(file).unwrap_err());
+    }
     let material = Material {
         name: m.name.clone().unwrap_or_else(|| "material".into()),
         density,
         youngs_modulus: young,
         poisson_ratio: nu,
-        plasticity: None,
-        fracture: None,
-        friction: 0.0,
+        plasticity,
+        fracture,
+        friction,
     };
     let limit = stability_limit(&material, Dimension::Three);
     if kappa > limit {
@@ -772,6 +791,36 @@ pub fn build(text: &str, file: &str) -> Result<Built, ScenarioError> {
         ms.density = sp(num(density));
         ms.youngs_modulus = sp(num(young));
         ms.poisson_ratio = sp(num(nu));
+        ms.friction = Some(sp(num(friction)));
+        let norm = |q: &mut Option<Spanned<Quantity>>, dim: Dim| {
+            if let Some(v) = q.as_ref().and_then(|q| si(q, dim)) {
+                *q = Some(sp(num(v)));
+            }
+        };
+        if let Some(pl) = ms.plasticity.as_mut() {
+            let pl = pl.get_mut();
+            norm(&mut pl.yield_stress, Dim::Pressure);
+            norm(&mut pl.compressive_yield, Dim::Pressure);
+            norm(&mut pl.tensile_yield, Dim::Pressure);
+            norm(&mut pl.hardening, Dim::Pressure);
+            if let Some(t) = pl.hardening_table.as_mut() {
+                for q in t.get_mut().yield_stress.iter_mut() {
+                    if let Quantity::Text(txt) = q {
+                        if let Ok(v) = crate::units::parse_quantity(txt, Dim::Pressure) {
+                            *q = num(v);
+                        }
+                    }
+                }
+            }
+        }
+        if let Some(fr) = ms.fracture.as_mut() {
+            let fr = fr.get_mut();
+            for q in [&mut fr.compressive_strength, &mut fr.tensile_strength] {
+                if let Some(v) = si(q, Dim::Pressure) {
+                    *q = sp(num(v));
+                }
+            }
+        }
         let ss = sf.specimen.get_mut();
         ss.element_size = sp(num(d));
         ss.packing = Some(sp(packing.unwrap_or("fcc").to_string()));
@@ -841,6 +890,190 @@ pub fn build(text: &str, file: &str) -> Result<Built, ScenarioError> {
         p_wave_speed: material.p_wave_speed(),
         material,
         length,
+    })
+}
+
+fn plasticity(
+    c: &mut Checker,
+    p: &Spanned<crate::scenario::PlasticitySection>,
+) -> Option<Nikolaevsky> {
+    let ps = p.get_ref();
+    let key = "material.plasticity";
+    let pos = |v: f64| v > 0.0;
+    let lam = c.optional(
+        &ps.dilatancy,
+        &format!("{key}.dilatancy"),
+        Dim::Dimensionless,
+        0.0,
+        |v| v > -3.0 && v < 3.0,
+        "must be between -3 and 3",
+    )?;
+    let hardening = match (&ps.hardening, &ps.hardening_table) {
+        (Some(_), Some(t)) => {
+            c.problem(
+                t.span(),
+                &format!("{key}.hardening_table"),
+                "give either `hardening` or `hardening_table`, not both".into(),
+            );
+            return None;
+        }
+        (Some(h), None) => Hardening::Linear {
+            modulus: c.quantity(h, &format!("{key}.hardening"), Dim::Pressure)?,
+        },
+        (None, None) => Hardening::Linear { modulus: 0.0 },
+        (None, Some(t)) => {
+            let tk = format!("{key}.hardening_table");
+            let tb = t.get_ref();
+            if tb.plastic_strain.len() != tb.yield_stress.len() || tb.plastic_strain.len() < 2 {
+                c.problem(t.span(), &tk, "needs `plastic_strain` and `yield_stress` of the same length, at least 2 points".into());
+                return None;
+            }
+            if tb.plastic_strain[0] != 0.0 || tb.plastic_strain.windows(2).any(|w| w[1] <= w[0] || w[1].is_nan()) {
+                c.bad_value(
+                    t.span(),
+                    &format!("{tk}.plastic_strain"),
+                    format!("{:?}", tb.plastic_strain),
+                    "must start at 0 and increase strictly".into(),
+                );
+                return None;
+            }
+            let mut ys = Vec::new();
+            for q in &tb.yield_stress {
+                let v = match q {
+                    Quantity::Number(v) => Some(*v),
+                    Quantity::Text(t) => crate::units::parse_quantity(t, Dim::Pressure).ok(),
+                };
+                match v {
+                    Some(v) if v > 0.0 && v.is_finite() => ys.push(v),
+                    _ => {
+                        c.bad_value(
+                            t.span(),
+                            &format!("{tk}.yield_stress"),
+                            q.to_string(),
+                            "every yield stress must be a positive pressure".into(),
+                        );
+                        return None;
+                    }
+                }
+            }
+            Hardening::Table {
+                plastic_strain: tb.plastic_strain.clone(),
+                yield_stress: ys,
+            }
+        }
+    };
+    match (
+        &ps.yield_stress,
+        &ps.alpha,
+        &ps.compressive_yield,
+        &ps.tensile_yield,
+    ) {
+        (Some(y), a, None, None) => {
+            let y = c.bounded(
+                y,
+                &format!("{key}.yield_stress"),
+                Dim::Pressure,
+                pos,
+                "must be positive",
+            )?;
+            let alpha = c.optional(
+                a,
+                &format!("{key}.alpha"),
+                Dim::Dimensionless,
+                0.0,
+                |v| (0.0..1.0).contains(&v),
+                "must be at least 0 and less than 1",
+            )?;
+            let y = match &hardening {
+                Hardening::Table { yield_stress, .. } => yield_stress[0],
+                _ => y,
+            };
+            Some(Nikolaevsky {
+                yield_stress: y,
+                alpha,
+                dilatancy: lam,
+                hardening,
+            })
+        }
+        (None, None, Some(yc), Some(yt)) => {
+            let yc_v = c.bounded(
+                yc,
+                &format!("{key}.compressive_yield"),
+                Dim::Pressure,
+                pos,
+                "must be positive",
+            )?;
+            let yt_v = c.bounded(
+                yt,
+                &format!("{key}.tensile_yield"),
+                Dim::Pressure,
+                pos,
+                "must be positive",
+            )?;
+            if yt_v > yc_v {
+                c.bad_value(
+                    yt.span(),
+                    &format!("{key}.tensile_yield"),
+                    yt.get_ref().to_string(),
+                    "must not exceed compressive_yield".into(),
+                );
+                return None;
+            }
+            Some(Nikolaevsky::from_uniaxial(yc_v, yt_v, lam, hardening))
+        }
+        _ => {
+            c.problem(p.span(), key, "give either `yield_stress` (and `alpha`) or `compressive_yield` and `tensile_yield`".into());
+            None
+        }
+    }
+}
+
+fn fracture(
+    c: &mut Checker,
+    f: &Spanned<crate::scenario::FractureSection>,
+) -> Option<DruckerPrager> {
+    let fs = f.get_ref();
+    let key = "material.fracture";
+    let sc = c.bounded(
+        &fs.compressive_strength,
+        &format!("{key}.compressive_strength"),
+        Dim::Pressure,
+        |v| v > 0.0,
+        "must be positive",
+    );
+    let st = c.bounded(
+        &fs.tensile_strength,
+        &format!("{key}.tensile_strength"),
+        Dim::Pressure,
+        |v| v > 0.0,
+        "must be positive",
+    );
+    let wm = match &fs.weibull_modulus {
+        Some(q) => Some(c.bounded(
+            q,
+            &format!("{key}.weibull_modulus"),
+            Dim::Dimensionless,
+            |v| v > 0.0,
+            "must be positive",
+        )?),
+        None => None,
+    };
+    let (sc, st) = (sc?, st?);
+    if sc < st {
+        c.bad_value(
+            fs.compressive_strength.span(),
+            &format!("{key}.compressive_strength"),
+            fs.compressive_strength.get_ref().to_string(),
+            "must not be below tensile_strength".into(),
+        );
+        return None;
+    }
+    let seed = fs.seed.as_ref().map(|s| *s.get_ref()).unwrap_or(1).max(0) as u64;
+    Some(DruckerPrager {
+        compressive_strength: sc,
+        tensile_strength: st,
+        weibull_modulus: wm,
+        seed,
     })
 }
 

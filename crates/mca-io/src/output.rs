@@ -10,8 +10,9 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 /// Files a run writes, so that `--force` removes only these.
-pub const OUTPUT_NAMES: [&str; 6] = [
+pub const OUTPUT_NAMES: [&str; 7] = [
     "history.csv",
+    "cracks.csv",
     "frames.pvd",
     "pairs.pvd",
     "frames",
@@ -28,6 +29,7 @@ pub struct RunWriter {
     pair_frames: bool,
     header_written: bool,
     cell: bool,
+    cracks: Option<BufWriter<File>>,
     /// Callback for progress: (step, n_steps).
     pub on_progress: Option<Box<dyn FnMut(u64, u64) + Send>>,
 }
@@ -45,12 +47,20 @@ impl RunWriter {
             pair_frames,
             header_written: false,
             cell,
+            cracks: None,
             on_progress: None,
         })
     }
 
-    /// Flush the history.
-    pub fn finish(&mut self) -> std::io::Result<()> {
+    /// Flush the history and the crack log (written, with its header,
+    /// even when no bond broke, if `fracture` is set).
+    pub fn finish(&mut self, fracture: bool) -> std::io::Result<()> {
+        if fracture && self.cracks.is_none() {
+            self.cracks(&[])?;
+        }
+        if let Some(c) = self.cracks.as_mut() {
+            c.flush()?;
+        }
         self.history.flush()
     }
 
@@ -82,7 +92,18 @@ impl RunWriter {
                 cols.push(format!("reaction_{}_{a}_n", g.name));
             }
         }
-        cols.extend(["kinetic_energy_j", "elastic_energy_j", "total_energy_j"].map(String::from));
+        cols.extend(
+            [
+                "kinetic_energy_j",
+                "elastic_energy_j",
+                "plastic_work_j",
+                "fracture_energy_j",
+                "friction_energy_j",
+                "external_work_j",
+                "energy_balance_j",
+            ]
+            .map(String::from),
+        );
         writeln!(self.history, "{}", cols.join(","))
     }
 }
@@ -115,12 +136,13 @@ impl Observer for RunWriter {
         for r in &row.reactions {
             write!(h, ",{:e},{:e},{:e}", r.x, r.y, r.z)?;
         }
+        let b = &row.energy;
+        let balance =
+            b.external - (row.kinetic + row.elastic + b.plastic + b.fracture + b.friction);
         writeln!(
             h,
-            ",{:e},{:e},{:e}",
-            row.kinetic,
-            row.elastic,
-            row.kinetic + row.elastic
+            ",{:e},{:e},{:e},{:e},{:e},{:e},{:e}",
+            row.kinetic, row.elastic, b.plastic, b.fracture, b.friction, b.external, balance
         )
     }
 
@@ -142,6 +164,39 @@ impl Observer for RunWriter {
                 part: 0,
             });
             write_pvd(&self.dir.join("pairs.pvd"), &self.pairs_pvd)?;
+        }
+        Ok(())
+    }
+
+    fn cracks(&mut self, events: &[mca_core::state::BreakEvent]) -> std::io::Result<()> {
+        if self.cracks.is_none() {
+            let mut f = BufWriter::new(File::create(self.dir.join("cracks.csv"))?);
+            writeln!(
+                f,
+                "time_s,step,pair,i,j,x_m,y_m,z_m,mode,sigma_eq_pa,mean_stress_pa"
+            )?;
+            self.cracks = Some(f);
+        }
+        let f = self.cracks.as_mut().unwrap();
+        for e in events {
+            let mode = match e.mode {
+                mca_core::state::BreakMode::Tensile => "tensile",
+                mca_core::state::BreakMode::Shear => "shear",
+            };
+            writeln!(
+                f,
+                "{:e},{},{},{},{},{:e},{:e},{:e},{mode},{:e},{:e}",
+                e.time,
+                e.step,
+                e.pair,
+                e.i,
+                e.j,
+                e.position.x,
+                e.position.y,
+                e.position.z,
+                e.sigma_eq,
+                e.mean_stress
+            )?;
         }
         Ok(())
     }
@@ -171,6 +226,7 @@ pub fn write_elements(path: &Path, sim: &Simulation) -> std::io::Result<()> {
     let mean: Vec<f64> = e.stress.iter().map(|s| s.mean()).collect();
     let vm: Vec<f64> = e.stress.iter().map(|s| s.von_mises()).collect();
     let mat: Vec<i32> = e.material.iter().map(|m| *m as i32).collect();
+    let damage: Vec<f64> = (0..n).map(|k| e.damage(k)).collect();
     let piece = Piece {
         points: &points,
         cells: Cells::Vertices,
@@ -219,6 +275,16 @@ pub fn write_elements(path: &Path, sim: &Simulation) -> std::io::Result<()> {
                 name: "material",
                 components: 1,
                 data: ArrayData::I32(&mat),
+            },
+            DataArray {
+                name: "damage",
+                components: 1,
+                data: ArrayData::F64(&damage),
+            },
+            DataArray {
+                name: "plastic_strain",
+                components: 1,
+                data: ArrayData::F64(&e.plastic_strain),
             },
         ],
         cell_data: vec![],

@@ -79,6 +79,68 @@ pub struct MaterialSection {
     pub youngs_modulus: Q,
     /// Poisson's ratio.
     pub poisson_ratio: Q,
+    /// Coulomb friction coefficient of contacts.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub friction: Option<Q>,
+    /// Element plasticity.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plasticity: Option<Spanned<PlasticitySection>>,
+    /// Fracture of bonds.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fracture: Option<Spanned<FractureSection>>,
+}
+
+/// `[material.plasticity]`: Nikolaevsky's model (Mises–Schleicher yield).
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlasticitySection {
+    /// Yield stress Y (with `alpha`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub yield_stress: Option<Q>,
+    /// Internal friction coefficient α (with `yield_stress`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub alpha: Option<Q>,
+    /// Uniaxial compressive yield stress Y_c (with `tensile_yield`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub compressive_yield: Option<Q>,
+    /// Uniaxial tensile yield stress Y_t (with `compressive_yield`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tensile_yield: Option<Q>,
+    /// Dilatancy coefficient Λ.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dilatancy: Option<Q>,
+    /// Linear hardening modulus H (negative softens).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hardening: Option<Q>,
+    /// Tabulated yield stress against plastic strain.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hardening_table: Option<Spanned<HardeningTable>>,
+}
+
+/// A tabulated hardening curve.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct HardeningTable {
+    /// Plastic strains, starting at 0 and increasing.
+    pub plastic_strain: Vec<f64>,
+    /// Yield stresses at those strains.
+    pub yield_stress: Vec<Quantity>,
+}
+
+/// `[material.fracture]`: Drucker–Prager strengths of the bonds.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct FractureSection {
+    /// Element-scale compressive strength σ_c.
+    pub compressive_strength: Q,
+    /// Element-scale tensile strength σ_t.
+    pub tensile_strength: Q,
+    /// Weibull modulus of the scatter of bond strengths (omit for none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weibull_modulus: Option<Q>,
+    /// Seed of the scatter.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed: Option<Spanned<i64>>,
 }
 
 /// `[specimen]`: shape, size and packing.

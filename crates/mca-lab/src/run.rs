@@ -81,6 +81,8 @@ pub struct Row {
     pub kinetic: f64,
     /// Elastic energy [J].
     pub elastic: f64,
+    /// Energy accounts [J].
+    pub energy: mca_core::state::EnergyBudget,
 }
 
 /// Receives what a run produces.
@@ -89,6 +91,10 @@ pub trait Observer {
     fn history(&mut self, sim: &Simulation, row: &Row) -> std::io::Result<()>;
     /// A frame, `index` counting from 0.
     fn frame(&mut self, sim: &Simulation, index: u64) -> std::io::Result<()>;
+    /// Bonds that broke in the last step.
+    fn cracks(&mut self, _events: &[mca_core::state::BreakEvent]) -> std::io::Result<()> {
+        Ok(())
+    }
     /// Progress of the run.
     fn progress(&mut self, _step: u64, _n_steps: u64) {}
 }
@@ -118,6 +124,7 @@ impl Plan {
             reactions: (0..sim.groups.len()).map(|g| sim.reaction(g)).collect(),
             kinetic: sim.kinetic_energy(),
             elastic: sim.elastic_energy(),
+            energy: sim.energy.clone(),
             ..Default::default()
         };
         if let Some(axis) = m.axis {
@@ -168,6 +175,7 @@ impl Plan {
         let mut wave_prev = [0.0f64; 2];
         let mut stop_reason = "end of run".to_string();
         let mut peak: Option<(f64, f64)> = None;
+        let (mut tensile, mut shear) = (0u64, 0u64);
         loop {
             let step = self.sim.steps;
             let last = step >= self.n_steps;
@@ -197,6 +205,16 @@ impl Plan {
                 break;
             }
             self.sim.step();
+            if !self.sim.events.is_empty() {
+                let events = std::mem::take(&mut self.sim.events);
+                for ev in &events {
+                    match ev.mode {
+                        mca_core::state::BreakMode::Tensile => tensile += 1,
+                        mca_core::state::BreakMode::Shear => shear += 1,
+                    }
+                }
+                obs.cracks(&events)?;
+            }
             if let Some(w) = &self.measures.wave {
                 let a = w.axis.index();
                 for s in 0..2 {
@@ -217,6 +235,11 @@ impl Plan {
             }
         }
         let mut measured = BTreeMap::new();
+        if self.sim.materials.iter().any(|m| m.fracture.is_some()) {
+            measured.insert("broken_pairs".to_string(), self.sim.broken_pairs as f64);
+            measured.insert("tensile_cracks".to_string(), tensile as f64);
+            measured.insert("shear_cracks".to_string(), shear as f64);
+        }
         if let (Some(w), [Some(t0), Some(t1)]) = (&self.measures.wave, wave_times) {
             measured.insert(
                 "wave_speed_m_per_s".to_string(),

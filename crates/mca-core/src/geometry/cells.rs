@@ -15,9 +15,12 @@
 //! (nearest image, by rounding), never from the cell offset. This keeps the
 //! result exact for boxes of one or two cells.
 //!
-//! The pair search scans cells in parallel, in fixed chunks of cells (the
-//! chunking does not depend on the number of threads), and the result is
-//! assembled in element order, so the output is the same for any pool size.
+//! The pair search scans a half shell (each pair of neighbouring cells once,
+//! from the cell with the lower index) in parallel over fixed chunks of
+//! cells, on positions gathered into cell order. The pairs found are then
+//! counting-sorted by their first element and each element's pairs sorted
+//! by the second, so the output is fully sorted and the same for any pool
+//! size; the whole search is O(N + pairs).
 
 use glam::DVec3;
 use rayon::prelude::*;
@@ -66,19 +69,6 @@ pub struct CellList {
     cell_items: Vec<u32>,
     /// Cell of each element.
     elem_cell: Vec<u32>,
-    /// Position of each element in `cell_items`.
-    elem_slot: Vec<u32>,
-}
-
-/// What one parallel task of [`CellList::pairs_within`] finds.
-struct ChunkPairs {
-    /// First CSR slot of the chunk.
-    slot0: usize,
-    /// `pairs[starts[s]..starts[s + 1]]` are the pairs whose first element
-    /// sits at slot `slot0 + s`, sorted by `j`.
-    starts: Vec<usize>,
-    /// The pairs found, grouped by slot.
-    pairs: Vec<Entry>,
 }
 
 impl CellList {
@@ -158,7 +148,7 @@ impl CellList {
 
         // Choose the binning edge: the one asked for, enlarged while the grid
         // would exceed the cap.
-        let limit = (8 * n).clamp(1, MAX_CELLS) as f64;
+        let limit = n.saturating_mul(8).clamp(1, MAX_CELLS) as f64;
         let mut c = cell * (1.0 + MARGIN);
         let counts = loop {
             let mut counts = [1.0f64; 3];
@@ -218,12 +208,9 @@ impl CellList {
         }
         self.cell_items.clear();
         self.cell_items.resize(n, 0);
-        self.elem_slot.clear();
-        self.elem_slot.resize(n, 0);
         for (i, &c) in self.elem_cell.iter().enumerate() {
             let slot = self.cell_start[c as usize];
             self.cell_items[slot as usize] = i as u32;
-            self.elem_slot[i] = slot;
             self.cell_start[c as usize] = slot + 1;
         }
         // Each start has moved on to the next cell's start: shift back.
@@ -238,11 +225,12 @@ impl CellList {
     /// shift such that pos[j] + image ⊙ period − pos[i] is the short vector. Output order is
     /// deterministic and independent of thread count: sorted by (i, j, image).
     ///
-    /// Earlier contents of `out` are kept. Each pair appears at most once,
-    /// with its nearest image (when a box is shorter than twice the cutoff,
-    /// farther images of the same pair, and images of an element with
-    /// itself, are not reported). Image 0 is reported along non-periodic
-    /// axes.
+    /// `cutoff` is called with `i < j`, and only for pairs closer than the
+    /// `cell` edge. Earlier contents of `out` are kept. Each pair appears at
+    /// most once, with its nearest image (when a box is shorter than twice
+    /// the cutoff, farther images of the same pair, and images of an element
+    /// with itself, are not reported). Image 0 is reported along
+    /// non-periodic axes.
     ///
     /// The search reaches as far as the `cell` edge given to
     /// [`CellList::rebuild`]: cutoffs above it act as `cell`. `pos` is
@@ -250,6 +238,9 @@ impl CellList {
     /// configuration of the same elements (a Verlet skin), and every pair is
     /// still found as long as `cutoff(i, j)` plus twice the largest
     /// displacement since the rebuild stays within `cell`.
+    ///
+    /// O(N + pairs) time; allocates its temporary buffers (positions in cell
+    /// order, the pairs of each chunk, one counter per element) on each call.
     ///
     /// # Panics
     ///
@@ -272,37 +263,48 @@ impl CellList {
         if n < 2 {
             return;
         }
-        let t0 = std::time::Instant::now();
+        // Positions in CSR order, so that each cell's elements are contiguous.
         let sorted: Vec<DVec3> = self
             .cell_items
             .par_iter()
             .with_min_len(MIN_LEN)
             .map(|&i| pos[i as usize])
             .collect();
-        let t1 = std::time::Instant::now();
         let ncells = self.cell_start.len() - 1;
-        let chunks: Vec<ChunkPairs> = (0..ncells.div_ceil(CHUNK_CELLS))
+        let periodic = self.periodic.contains(&true);
+        let chunks: Vec<Vec<Entry>> = (0..ncells.div_ceil(CHUNK_CELLS))
             .into_par_iter()
-            .map(|k| self.scan_chunk(k, &sorted, &cutoff))
+            .map(|k| {
+                if periodic {
+                    self.scan_chunk::<true>(k, &sorted, &cutoff)
+                } else {
+                    self.scan_chunk::<false>(k, &sorted, &cutoff)
+                }
+            })
             .collect();
+        drop(sorted);
 
-        // Assemble in element order: the pairs of element i all come from the
-        // chunk holding i's cell, contiguous and sorted by j.
-        let t2 = std::time::Instant::now();
-        let total: usize = chunks.iter().map(|ch| ch.pairs.len()).sum();
-        out.reserve(total);
-        for (&c, &slot) in self.elem_cell.iter().zip(&self.elem_slot) {
-            let ch = &chunks[c as usize / CHUNK_CELLS];
-            let s = slot as usize - ch.slot0;
-            out.extend_from_slice(&ch.pairs[ch.starts[s]..ch.starts[s + 1]]);
+        // Counting sort by first element, then each element's pairs by j.
+        let total: usize = chunks.iter().map(Vec::len).sum();
+        assert!(total < u32::MAX as usize, "too many pairs");
+        let mut next = vec![0u32; n + 1];
+        for &(i, _, _) in chunks.iter().flatten() {
+            next[i as usize + 1] += 1;
         }
-        let t3 = std::time::Instant::now();
-        eprintln!(
-            "gather {:?} scan {:?} assemble {:?}",
-            t1 - t0,
-            t2 - t1,
-            t3 - t2
-        );
+        for e in 0..n {
+            next[e + 1] += next[e];
+        }
+        let base = out.len();
+        out.resize(base + total, (0, 0, [0; 3]));
+        let tail = &mut out[base..];
+        for &entry in chunks.iter().flatten() {
+            let k = &mut next[entry.0 as usize];
+            tail[*k as usize] = entry;
+            *k += 1;
+        }
+        drop(chunks);
+        tail.par_chunk_by_mut(|a, b| a.0 == b.0)
+            .for_each(|group| group.sort_unstable_by_key(|e| e.1));
     }
 
     /// Flat index of the cell holding `p`.
@@ -314,8 +316,8 @@ impl CellList {
                 continue;
             }
             let k = if self.periodic[a] {
-                let t = p[a] / self.period[a] + 0.5;
-                ((t - t.floor()) * n as f64) as usize
+                let u = p[a] / self.period[a];
+                ((u - nearest(DVec3::splat(u)).x + 0.5) * n as f64) as usize
             } else {
                 // A negative offset saturates to cell 0.
                 ((p[a] - self.origin[a]) / self.edge[a]) as usize
@@ -351,23 +353,22 @@ impl CellList {
         (list, len)
     }
 
-    /// Pairs whose first element lies in cells `k·CHUNK_CELLS ..` of chunk `k`.
-    fn scan_chunk(
+    /// The pairs met scanning cells `k·CHUNK_CELLS ..` of chunk `k`, as
+    /// `(min, max, image)`, unsorted. Half shell: a pair of distinct cells
+    /// is scanned from the one with the lower flat index, a pair within one
+    /// cell from the lower slot.
+    fn scan_chunk<const PERIODIC: bool>(
         &self,
         k: usize,
         sorted: &[DVec3],
         cutoff: &(impl Fn(usize, usize) -> f64 + Sync),
-    ) -> ChunkPairs {
+    ) -> Vec<Entry> {
         let ncells = self.cell_start.len() - 1;
         let c0 = k * CHUNK_CELLS;
         let c1 = (c0 + CHUNK_CELLS).min(ncells);
-        let slot0 = self.cell_start[c0] as usize;
-        let slot1 = self.cell_start[c1] as usize;
-        let mut starts = Vec::with_capacity(slot1 - slot0 + 1);
-        starts.push(0);
         let mut pairs: Vec<Entry> = Vec::new();
 
-        let [nx, ny, _] = self.dims;
+        let [nx, ny, nz] = self.dims;
         let reach2 = self.cell * self.cell;
         let period = self.period;
         let inv_period = DVec3::select(
@@ -376,30 +377,36 @@ impl CellList {
             DVec3::ZERO,
         );
         let items = &self.cell_items;
+        let start = &self.cell_start;
         let mut ranges = [(0usize, 0usize); 27];
 
         for c in c0..c1 {
-            let a0 = self.cell_start[c] as usize;
-            let a1 = self.cell_start[c + 1] as usize;
+            let a0 = start[c] as usize;
+            let a1 = start[c + 1] as usize;
             if a0 == a1 {
                 continue;
             }
-            // Slot ranges of the neighbour cells, merged where contiguous.
+            // Slot ranges of the neighbour cells above this one, merged
+            // where contiguous; the first is the cell's own (trimmed below).
             let (x, y, z) = (c % nx, (c / nx) % ny, c / (nx * ny));
             let (xs, lx) = Self::neighbours(x, nx, self.periodic[0]);
             let (ys, ly) = Self::neighbours(y, ny, self.periodic[1]);
-            let (zs, lz) = Self::neighbours(z, self.dims[2], self.periodic[2]);
-            let mut nr = 0;
+            let (zs, lz) = Self::neighbours(z, nz, self.periodic[2]);
+            ranges[0] = (a1, a1);
+            let mut nr = 1;
             for &cz in &zs[..lz] {
                 for &cy in &ys[..ly] {
                     for &cx in &xs[..lx] {
                         let nb = cx + nx * (cy + ny * cz);
-                        let b0 = self.cell_start[nb] as usize;
-                        let b1 = self.cell_start[nb + 1] as usize;
+                        if nb <= c {
+                            continue;
+                        }
+                        let b0 = start[nb] as usize;
+                        let b1 = start[nb + 1] as usize;
                         if b0 == b1 {
                             continue;
                         }
-                        if nr > 0 && ranges[nr - 1].1 == b0 {
+                        if ranges[nr - 1].1 == b0 {
                             ranges[nr - 1].1 = b1;
                         } else {
                             ranges[nr] = (b0, b1);
@@ -412,47 +419,42 @@ impl CellList {
             for a in a0..a1 {
                 let i = items[a];
                 let pi = sorted[a];
-                let group = pairs.len();
+                ranges[0].0 = a + 1;
                 for &(b0, b1) in &ranges[..nr] {
-                    for b in b0..b1 {
-                        let j = items[b];
-                        if j <= i {
-                            continue;
-                        }
-                        let d0 = sorted[b] - pi;
-                        let img = -nearest(d0 * inv_period);
-                        let d = d0 + img * period;
-                        let r2 = d.length_squared();
+                    for (&j, &pj) in items[b0..b1].iter().zip(&sorted[b0..b1]) {
+                        let d0 = pj - pi;
+                        let (img, r2) = if PERIODIC {
+                            let img = -nearest(d0 * inv_period);
+                            (img, (d0 + img * period).length_squared())
+                        } else {
+                            (DVec3::ZERO, d0.length_squared())
+                        };
                         if r2 >= reach2 {
                             continue;
                         }
-                        let cut = cutoff(i as usize, j as usize);
+                        let (lo, hi, img) = if i < j { (i, j, img) } else { (j, i, -img) };
+                        let cut = cutoff(lo as usize, hi as usize);
                         if r2 < cut * cut {
                             assert!(
                                 img.abs().max_element() <= 127.0,
-                                "periodic image of pair ({i}, {j}) does not fit in i8"
+                                "periodic image of pair ({lo}, {hi}) does not fit in i8"
                             );
-                            pairs.push((i, j, [img.x as i8, img.y as i8, img.z as i8]));
+                            pairs.push((lo, hi, [img.x as i8, img.y as i8, img.z as i8]));
                         }
                     }
                 }
-                pairs[group..].sort_unstable_by_key(|e| e.1);
-                starts.push(pairs.len());
             }
         }
-        ChunkPairs {
-            slot0,
-            starts,
-            pairs,
-        }
+        pairs
     }
 }
 
-/// Component-wise rounding to the nearest integer, halves away from zero
-/// (through truncation, which needs no libm call).
+/// Component-wise rounding to the nearest integer (halves to even), exact
+/// for |x| < 2⁵¹: adding and subtracting 1.5·2⁵² leaves no fraction bits.
+/// Branch-free and without a libm call on baseline x86-64.
 fn nearest(v: DVec3) -> DVec3 {
-    let r = |x: f64| (x + 0.5f64.copysign(x)) as i64 as f64;
-    DVec3::new(r(v.x), r(v.y), r(v.z))
+    const SHIFT: f64 = 6_755_399_441_055_744.0;
+    (v + SHIFT) - SHIFT
 }
 
 #[cfg(test)]
@@ -739,7 +741,6 @@ mod tests {
                 (cl.cell_start.capacity(), cl.cell_start.as_ptr() as usize),
                 (cl.cell_items.capacity(), cl.cell_items.as_ptr() as usize),
                 (cl.elem_cell.capacity(), cl.elem_cell.as_ptr() as usize),
-                (cl.elem_slot.capacity(), cl.elem_slot.as_ptr() as usize),
             ]
         };
         cl.rebuild(&pos, 1.05, [false; 3], DVec3::ZERO);
@@ -775,41 +776,51 @@ mod tests {
         assert_eq!(out, brute(&moved, &|_, _| 1.0, [false; 3], DVec3::ZERO));
     }
 
+    /// Best of two rounds of (rebuild, pairs_within) in ms, and the pair count.
+    fn time_search(
+        cl: &mut CellList,
+        pos: &[DVec3],
+        periodic: bool,
+        side: f64,
+    ) -> (f64, f64, usize) {
+        let mut out = Vec::new();
+        let mut best = (f64::INFINITY, f64::INFINITY);
+        for _ in 0..2 {
+            let t0 = Instant::now();
+            cl.rebuild(pos, 1.05, [periodic; 3], DVec3::splat(side));
+            let t1 = Instant::now();
+            out.clear();
+            cl.pairs_within(pos, |_, _| 1.05, &mut out);
+            let t2 = Instant::now();
+            best.0 = best.0.min((t1 - t0).as_secs_f64() * 1e3);
+            best.1 = best.1.min((t2 - t1).as_secs_f64() * 1e3);
+        }
+        (best.0, best.1, out.len())
+    }
+
     #[test]
     fn cells_timing_million() {
-        // 10⁶ random centres at the fcc number density √2/d³, d = 1, cutoff
-        // 1.05 d.
+        // 10⁶ random centres at the fcc number density √2/d³ (d = 1), cutoff
+        // and cell 1.05 d. A print, not an assertion; run alone for a clean
+        // figure: cargo test --release -p mca-core --lib cells_timing -- --nocapture
         let n = 1_000_000;
         let side = (n as f64 / 2f64.sqrt()).cbrt();
         let (pos, _) = random_points(70, n, DVec3::ZERO, DVec3::splat(side));
         let mut cl = CellList::new();
-        let mut out = Vec::new();
-        for round in 0..2 {
-            let t0 = Instant::now();
-            cl.rebuild(&pos, 1.05, [false; 3], DVec3::ZERO);
-            let t1 = Instant::now();
-            out.clear();
-            cl.pairs_within(&pos, |_, _| 1.05, &mut out);
-            let t2 = Instant::now();
-            println!(
-                "cells timing (round {round}, {} threads): N = {n}, {} cells, rebuild {:.1} ms, \
-                 pairs_within {:.1} ms, {} pairs",
-                rayon::current_num_threads(),
-                cl.dims().iter().product::<usize>(),
-                (t1 - t0).as_secs_f64() * 1e3,
-                (t2 - t1).as_secs_f64() * 1e3,
-                out.len()
-            );
+        for threads in [1, 2] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            for periodic in [false, true] {
+                let (rebuild, pairs, count) =
+                    pool.install(|| time_search(&mut cl, &pos, periodic, side));
+                println!(
+                    "cells timing: N = {n}, {} cells, {threads} thread(s), periodic {periodic}: \
+                     rebuild {rebuild:.1} ms, pairs_within {pairs:.1} ms, {count} pairs",
+                    cl.dims().iter().product::<usize>(),
+                );
+            }
         }
-        let periodic = [true; 3];
-        let t0 = Instant::now();
-        cl.rebuild(&pos, 1.05, periodic, DVec3::splat(side));
-        out.clear();
-        cl.pairs_within(&pos, |_, _| 1.05, &mut out);
-        println!(
-            "cells timing (periodic): rebuild + pairs_within {:.1} ms, {} pairs",
-            t0.elapsed().as_secs_f64() * 1e3,
-            out.len()
-        );
     }
 }
