@@ -32,6 +32,11 @@ const BAD: &[(&str, &str)] = &[
     ("unknown-shape", "unknown-shape.toml:7: specimen.shape = \"sphere\": must be one of \"box\", \"cylinder\", \"disc\""),
     ("syntax-error", "syntax-error.toml:1: invalid table header; expected `.`, `]`"),
     ("empty", "empty.toml:1: missing key `material`"),
+    ("plasticity-alpha-one", "plasticity-alpha-one.toml:8: material.plasticity.alpha = 1: must be at least 0 and less than 1"),
+    ("fracture-negative-tensile", "fracture-negative-tensile.toml:8: material.fracture.tensile_strength = \"-4 MPa\": must be positive"),
+    ("fracture-compressive-below-tensile", "fracture-compressive-below-tensile.toml:7: material.fracture.compressive_strength = \"4 MPa\": must not be below tensile_strength"),
+    ("negative-friction", "negative-friction.toml:5: material.friction = -0.3: must not be negative"),
+    ("hardening-table-not-increasing", "hardening-table-not-increasing.toml:8: material.plasticity.hardening_table.plastic_strain = [0.0, 0.02, 0.01]: must start at 0 and increase strictly"),
 ];
 
 #[test]
@@ -197,4 +202,28 @@ fn elastic_compression_example_reports_the_moduli() {
     // comes out some 8% below the input, ν close to it.
     assert!(e > 0.85 * 30e9 && e < 1.02 * 30e9, "E = {e:e}");
     assert!((nu - 0.2).abs() < 0.02, "ν = {nu}");
+}
+
+#[test]
+fn a_fracturing_cell_logs_its_cracks_at_the_tensile_strength() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("t");
+    let o = mca(&["run", "tests/scenarios/tension-cell.toml", "--out", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let cracks = std::fs::read_to_string(out.join("cracks.csv")).unwrap();
+    let mut lines = cracks.lines();
+    assert_eq!(lines.next().unwrap(), "time_s,step,pair,i,j,x_m,y_m,z_m,mode,sigma_eq_pa,mean_stress_pa");
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    let s = summary(&out);
+    assert_eq!(rows.len() as f64, s["broken_pairs"].as_f64().unwrap());
+    assert!(!rows.is_empty());
+    for r in &rows {
+        assert_eq!(r[8], "tensile");
+        let seq: f64 = r[9].parse().unwrap();
+        // σ_eq = ψ σ at the break, ψ = 10: 40 MPa within 1%.
+        assert!((seq / 40e6 - 1.0).abs() < 0.01, "σ_eq {seq}");
+        let mean: f64 = r[10].parse().unwrap();
+        assert!((mean / (4e6 / 3.0) - 1.0).abs() < 0.02, "σ_mean {mean}");
+    }
+    assert_eq!(s["tensile_cracks"].as_f64(), Some(rows.len() as f64));
 }
