@@ -208,11 +208,19 @@ fn elastic_compression_example_reports_the_moduli() {
 fn a_fracturing_cell_logs_its_cracks_at_the_tensile_strength() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("t");
-    let o = mca(&["run", "tests/scenarios/tension-cell.toml", "--out", out.to_str().unwrap()]);
+    let o = mca(&[
+        "run",
+        "tests/scenarios/tension-cell.toml",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let cracks = std::fs::read_to_string(out.join("cracks.csv")).unwrap();
     let mut lines = cracks.lines();
-    assert_eq!(lines.next().unwrap(), "time_s,step,pair,i,j,x_m,y_m,z_m,mode,sigma_eq_pa,mean_stress_pa");
+    assert_eq!(
+        lines.next().unwrap(),
+        "time_s,step,pair,i,j,x_m,y_m,z_m,mode,sigma_eq_pa,mean_stress_pa"
+    );
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
     let s = summary(&out);
     assert_eq!(rows.len() as f64, s["broken_pairs"].as_f64().unwrap());

@@ -88,6 +88,14 @@ pub struct Simulation {
     /// Reaction of each driver's group at the last step [N] (for the
     /// trapezoid rule of the external work).
     pub driver_reactions: Vec<DVec3>,
+    /// Find new contacts between elements that were never bonded (on by
+    /// default when a material can fracture).
+    pub contact_detection: bool,
+    /// Skin of the contact search [m] (spec §1.13: 0.1 d).
+    pub skin: f64,
+    /// Contact area given to a contact found by proximity [m²] (the
+    /// nominal bond area of the packing).
+    pub contact_area: f64,
     #[serde(skip)]
     pub(crate) ws: Workspace,
 }
@@ -204,8 +212,12 @@ impl Simulation {
             broken_pairs: 0,
             contacts: 0,
             driver_reactions: Vec::new(),
+            contact_detection: false,
+            skin: 0.1 * d,
+            contact_area: specimen.spec.lattice.nominal_area(d, specimen.cell.z),
             ws: Workspace::default(),
         };
+        sim.contact_detection = sim.materials.iter().any(|m| m.fracture.is_some());
         sim.ws.rebuild(&sim.elements, &sim.pairs, &sim.materials);
         Ok(sim)
     }

@@ -170,6 +170,30 @@ impl Pairs {
         self.i.is_empty()
     }
 
+    /// Keep only the pairs for which `keep[k]` is true, in order.
+    pub fn retain(&mut self, keep: &[bool]) {
+        fn filter<T: Copy>(v: &mut Vec<T>, keep: &[bool]) {
+            let mut k = 0;
+            v.retain(|_| {
+                k += 1;
+                keep[k - 1]
+            });
+        }
+        filter(&mut self.i, keep);
+        filter(&mut self.j, keep);
+        filter(&mut self.image, keep);
+        filter(&mut self.area, keep);
+        filter(&mut self.q_i, keep);
+        filter(&mut self.q_j, keep);
+        filter(&mut self.rvec, keep);
+        filter(&mut self.sigma_i, keep);
+        filter(&mut self.sigma_j, keep);
+        filter(&mut self.tau_i, keep);
+        filter(&mut self.tau_j, keep);
+        filter(&mut self.strength, keep);
+        filter(&mut self.state, keep);
+    }
+
     /// Append a stress-free bonded pair.
     #[allow(clippy::too_many_arguments)]
     pub fn push_bond(

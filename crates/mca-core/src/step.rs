@@ -108,6 +108,10 @@ pub struct Workspace {
     w_j: Vec<f64>,
     /// Stage timers.
     pub timers: StageTimers,
+    /// Cell list of the contact search.
+    cells: crate::geometry::cells::CellList,
+    /// Positions at the last contact search.
+    pos_at_search: Vec<DVec3>,
     /// Whether any material is plastic.
     has_plasticity: bool,
     /// Whether any material can fracture.
@@ -212,6 +216,10 @@ impl Simulation {
         self.ws.timers.add(5, &mut clock);
         self.drift(t_half);
         self.ws.timers.add(0, &mut clock);
+        if self.contact_detection {
+            self.update_contacts();
+            self.ws.timers.add(5, &mut clock);
+        }
         self.pair_kinematics();
         self.ws.timers.add(1, &mut clock);
         self.volumetric_predictor();
@@ -328,6 +336,85 @@ impl Simulation {
                         0.5 * (r_old[a] + r_new[a]) * vh * dt + 0.5 * mass * (a1 * a1 - a0 * a0);
                 }
             }
+        }
+    }
+
+    /// Neighbour update (spec §1.11, §1.13): when an element has moved more
+    /// than half the skin since the last search, search again with a cell
+    /// list: pairs of elements closer than (d_i + d_j)/2 + skin that are not
+    /// paired yet become (inactive) contacts, and contacts farther apart are
+    /// dropped. New pairs are appended in the search's sorted order, so the
+    /// pair list stays independent of the thread count.
+    fn update_contacts(&mut self) {
+        let e = &self.elements;
+        let half = 0.5 * self.skin;
+        let moved = self.ws.pos_at_search.len() != e.len()
+            || e.pos
+                .par_iter()
+                .zip(self.ws.pos_at_search.par_iter())
+                .any(|(a, b)| (*a - *b).length_squared() > half * half);
+        if !moved || e.pos.par_iter().any(|x| !x.is_finite()) {
+            return;
+        }
+        let dmax = e.size.iter().fold(0.0f64, |m, v| m.max(*v));
+        let skin = self.skin;
+        let h = self.cell.h;
+        let period = DVec3::new(h.col(0).x, h.col(1).y, h.col(2).z);
+        self.ws
+            .cells
+            .rebuild(&e.pos, dmax + skin, self.cell.periodic, period);
+        let size = &e.size;
+        let mut found = Vec::new();
+        self.ws
+            .cells
+            .pairs_within(&e.pos, |i, j| 0.5 * (size[i] + size[j]) + skin, &mut found);
+        // Existing pairs, keyed with i < j.
+        let p = &self.pairs;
+        let key = |i: u32, j: u32, im: [i8; 3]| {
+            if i < j {
+                (i, j, im)
+            } else {
+                (j, i, im.map(|v| -v))
+            }
+        };
+        let mut existing: std::collections::HashMap<(u32, u32, [i8; 3]), usize> =
+            std::collections::HashMap::with_capacity(p.len());
+        for k in 0..p.len() {
+            existing.insert(key(p.i[k], p.j[k], p.image[k]), k);
+        }
+        let mut near = vec![false; p.len()];
+        let mut new_pairs = Vec::new();
+        for (i, j, im) in found {
+            match existing.get(&(i, j, im)) {
+                Some(&k) => near[k] = true,
+                None => new_pairs.push((i, j, im)),
+            }
+        }
+        let keep: Vec<bool> = (0..p.len())
+            .map(|k| p.state[k] == PairState::Bonded || near[k])
+            .collect();
+        let dropped = keep.iter().filter(|k| !**k).count();
+        if dropped > 0 {
+            self.pairs.retain(&keep);
+        }
+        for (i, j, im) in &new_pairs {
+            let r0 = 0.5 * (size[*i as usize] + size[*j as usize]);
+            let rv = self.elements.pos[*j as usize] + self.cell.image_offset(*im)
+                - self.elements.pos[*i as usize];
+            self.pairs
+                .push_bond(*i, *j, *im, self.contact_area, 0.5 * r0, 0.5 * r0, rv);
+            let k = self.pairs.len() - 1;
+            self.pairs.state[k] = PairState::Contact;
+        }
+        self.contacts = self
+            .pairs
+            .state
+            .iter()
+            .filter(|s| **s == PairState::Contact)
+            .count() as u64;
+        self.ws.pos_at_search = self.elements.pos.clone();
+        if dropped > 0 || !new_pairs.is_empty() {
+            self.refresh();
         }
     }
 

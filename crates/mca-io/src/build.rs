@@ -928,7 +928,12 @@ fn plasticity(
                 c.problem(t.span(), &tk, "needs `plastic_strain` and `yield_stress` of the same length, at least 2 points".into());
                 return None;
             }
-            if tb.plastic_strain[0] != 0.0 || tb.plastic_strain.windows(2).any(|w| w[1] <= w[0] || w[1].is_nan()) {
+            if tb.plastic_strain[0] != 0.0
+                || tb
+                    .plastic_strain
+                    .windows(2)
+                    .any(|w| w[1] <= w[0] || w[1].is_nan())
+            {
                 c.bad_value(
                     t.span(),
                     &format!("{tk}.plastic_strain"),
