@@ -1,5 +1,6 @@
-//! Element-steps per second of the elastic law on a 100 000-element fcc box,
-//! with 1 and 2 threads. Run with `cargo bench -p mca-core`.
+//! Element-steps per second on a 100 000-element fcc box: the elastic law
+//! with 1 and 2 threads, and the plastic-fracturing law on one thread.
+//! Run with `cargo bench -p mca-core`.
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use glam::DVec3;
@@ -55,5 +56,38 @@ fn elastic(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, elastic);
+/// The same box with Nikolaevsky plasticity and Drucker–Prager fracture
+/// switched on, strengths set so that neither acts (the cost of the checks),
+/// and so that both act under the random velocity field (the cost of the
+/// corrections, breaks and contacts).
+fn inelastic(c: &mut Criterion) {
+    use mca_core::fracture::DruckerPrager;
+    use mca_core::plasticity::{Hardening, Nikolaevsky};
+    let mut group = c.benchmark_group("plastic_fracture_fcc_100k");
+    group.sample_size(10);
+    for (label, scale) in [("models_idle", 1e6), ("models_active", 1e-3)] {
+        let mut sim = fcc_box(100_000);
+        sim.materials[0].plasticity = Some(Nikolaevsky {
+            yield_stress: 20e6 * scale,
+            alpha: 0.3,
+            dilatancy: 0.1,
+            hardening: Hardening::Linear { modulus: 0.0 },
+        });
+        sim.materials[0].fracture = Some(DruckerPrager {
+            compressive_strength: 60e6 * scale,
+            tensile_strength: 6e6 * scale,
+            weibull_modulus: None,
+            seed: 1,
+        });
+        sim.materials[0].friction = 0.5;
+        sim.contact_detection = true;
+        sim.refresh();
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+        group.throughput(Throughput::Elements(sim.elements.len() as u64));
+        group.bench_function(format!("{label}_threads_1"), |b| b.iter(|| pool.install(|| sim.step())));
+    }
+    group.finish();
+}
+
+criterion_group!(benches, elastic, inelastic);
 criterion_main!(benches);

@@ -238,8 +238,10 @@ impl Simulation {
             // The energy a break releases includes what the other bonds of
             // the two elements lose with their many-body term, so it is
             // booked as the change of the whole elastic energy.
-            let before = self.elastic_energy();
-            if self.fracture() {
+            let found = self.fracture_candidates();
+            if !found.is_empty() {
+                let before = self.elastic_energy();
+                self.break_pairs(found);
                 self.gather_stress_force(false);
                 self.energy.fracture += before - self.elastic_energy();
             }
@@ -879,14 +881,13 @@ impl Simulation {
     }
 
     /// Drucker–Prager fracture of bonded pairs (F24, F25) on the element
-    /// stresses after plasticity. A broken pair becomes a contact: its
-    /// tensile stress is released and its shear capped at μ|σ̄| (spec §3.3,
-    /// §1.12). Returns whether any pair broke.
-    fn fracture(&mut self) -> bool {
+    /// stresses after plasticity: the pairs that break this step, with their
+    /// σ_eq and the mean stress of their pair tensor.
+    fn fracture_candidates(&self) -> Vec<(usize, f64, f64)> {
         let materials = &self.materials;
         let e = &self.elements;
         let p = &self.pairs;
-        let found: Vec<(usize, f64, f64)> = (0..p.len())
+        (0..p.len())
             .into_par_iter()
             .with_min_len(MIN_LEN)
             .filter_map(|k| {
@@ -907,10 +908,13 @@ impl Simulation {
                 let seq = dp.equivalent_stress(&t);
                 (seq >= dp.compressive_strength * p.strength[k]).then_some((k, seq, t.mean()))
             })
-            .collect();
-        if found.is_empty() {
-            return false;
-        }
+            .collect()
+    }
+
+    /// Break the pairs found: each becomes a contact, its tensile stress
+    /// released and its shear capped at μ|σ̄| (spec §3.3, §1.12), and emits
+    /// a [`BreakEvent`].
+    fn break_pairs(&mut self, found: Vec<(usize, f64, f64)>) {
         let consts = self.ws.consts.clone();
         for (k, seq, mean) in found {
             let p = &mut self.pairs;
@@ -973,6 +977,5 @@ impl Simulation {
                 mean_stress: mean,
             });
         }
-        true
     }
 }
