@@ -82,9 +82,14 @@ fn inelastic(c: &mut Criterion) {
         sim.materials[0].friction = 0.5;
         sim.contact_detection = true;
         sim.refresh();
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
         group.throughput(Throughput::Elements(sim.elements.len() as u64));
-        group.bench_function(format!("{label}_threads_1"), |b| b.iter(|| pool.install(|| sim.step())));
+        group.bench_function(format!("{label}_threads_1"), |b| {
+            b.iter(|| pool.install(|| sim.step()))
+        });
     }
     group.finish();
 }
