@@ -20,7 +20,7 @@ fn stderr(o: &Output) -> String {
 }
 
 const BAD: &[(&str, &str)] = &[
-    ("unknown-key", "unknown-key.toml:5: material.stiffness: unknown key `stiffness`, expected one of `name`, `density`, `youngs_modulus`, `poisson_ratio`, `friction`, `plasticity`, `fracture`"),
+    ("unknown-key", "unknown-key.toml:5: material.stiffness: unknown key `stiffness`, expected one of `name`, `density`, `youngs_modulus`, `poisson_ratio`, `friction`, `plasticity`, `fracture`, `kinetics`"),
     ("wrong-type", "wrong-type.toml:3: material.youngs_modulus: invalid type: boolean `true`, expected a number (SI) or a string with a unit such as \"30 GPa\""),
     ("missing-density", "missing-density.toml:1: material: missing key `density`"),
     ("poisson-ratio-half", "poisson-ratio-half.toml:4: material.poisson_ratio = 0.5: must be greater than -1 and less than 0.5"),
@@ -36,6 +36,7 @@ const BAD: &[(&str, &str)] = &[
     ("fracture-negative-tensile", "fracture-negative-tensile.toml:8: material.fracture.tensile_strength = \"-4 MPa\": must be positive"),
     ("fracture-compressive-below-tensile", "fracture-compressive-below-tensile.toml:7: material.fracture.compressive_strength = \"4 MPa\": must not be below tensile_strength"),
     ("negative-friction", "negative-friction.toml:5: material.friction = -0.3: must not be negative"),
+    ("kinetics-unresolved", "kinetics-unresolved.toml:11: material.kinetics.incubation_time = \"0.2 us\": is not resolved by the time step 40.25 ns: it needs Δt ≤ incubation_time/20 = 10 ns, 4.0 times smaller; lower run.time_step_factor to 0.037 or the element size"),
     ("hardening-table-not-increasing", "hardening-table-not-increasing.toml:8: material.plasticity.hardening_table.plastic_strain = [0.0, 0.02, 0.01]: must start at 0 and increase strictly"),
 ];
 

@@ -30,6 +30,7 @@ pub fn fcc_box(n: usize) -> Simulation {
         plasticity: None,
         fracture: None,
         friction: 0.0,
+        kinetics: None,
     };
     let n = spec.positions.len();
     let mut sim = Simulation::new(&spec, vec![mat], vec![0; n], 0.15).unwrap();

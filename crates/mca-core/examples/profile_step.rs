@@ -33,6 +33,7 @@ fn main() {
         plasticity: None,
         fracture: None,
         friction: 0.0,
+        kinetics: None,
     };
     let n = spec.positions.len();
     let mut sim = Simulation::new(&spec, vec![mat], vec![0; n], 0.15).unwrap();

@@ -10,6 +10,7 @@
 
 pub mod fracture;
 pub mod geometry;
+pub mod kinetics;
 pub mod material;
 pub mod math;
 pub mod plasticity;

@@ -24,6 +24,9 @@ pub struct Material {
     /// Coulomb friction coefficient μ of unbonded contacts [-].
     #[serde(default)]
     pub friction: f64,
+    /// The three kinetic times (None: the quasi-static models).
+    #[serde(default)]
+    pub kinetics: Option<crate::kinetics::Kinetics>,
 }
 
 impl Material {
@@ -116,6 +119,7 @@ mod tests {
             plasticity: None,
             fracture: None,
             friction: 0.0,
+            kinetics: None,
         }
     }
 

@@ -85,6 +85,8 @@ pub struct Simulation {
     pub broken_pairs: u64,
     /// Number of unbonded (contact) pairs.
     pub contacts: u64,
+    /// Number of pairs breaking (nucleated, not yet contacts).
+    pub breaking: u64,
     /// Reaction of each driver's group at the last step [N] (for the
     /// trapezoid rule of the external work).
     pub driver_reactions: Vec<DVec3>,
@@ -159,6 +161,7 @@ impl Simulation {
             bond_trace: vec![0.0; n],
             plastic_strain: vec![0.0; n],
             plastic_volume: vec![0.0; n],
+            overstress: vec![0.0; n],
             bonds0: vec![0; n],
             broken: vec![0; n],
         };
@@ -211,6 +214,7 @@ impl Simulation {
             events: Vec::new(),
             broken_pairs: 0,
             contacts: 0,
+            breaking: 0,
             driver_reactions: Vec::new(),
             contact_detection: false,
             skin: 0.1 * d,
@@ -218,6 +222,16 @@ impl Simulation {
             ws: Workspace::default(),
         };
         sim.contact_detection = sim.materials.iter().any(|m| m.fracture.is_some());
+        if sim.materials.iter().any(|m| {
+            m.kinetics
+                .as_ref()
+                .is_some_and(|k| k.incubation_time.min_time() > 0.0)
+        }) {
+            let np = sim.pairs.len();
+            sim.pairs.window = vec![Default::default(); np];
+            sim.pairs.chi_prev = vec![0.0; np];
+            sim.pairs.eq_prev = vec![0.0; np];
+        }
         sim.ws.rebuild(&sim.elements, &sim.pairs, &sim.materials);
         Ok(sim)
     }
@@ -313,7 +327,7 @@ impl Simulation {
         );
         let side = |c: &ElasticConstants, q: f64, sig: f64, tau: DVec3, mean: f64| -> f64 {
             let normal = match p.state[k] {
-                PairState::Bonded => sig * (sig - c.d * mean) / (2.0 * c.g),
+                PairState::Bonded | PairState::Breaking => sig * (sig - c.d * mean) / (2.0 * c.g),
                 PairState::Contact => sig * sig / c.contact_modulus,
             };
             0.5 * p.area[k] * q * (normal + tau.length_squared() / (2.0 * c.g))

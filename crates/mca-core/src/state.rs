@@ -45,6 +45,9 @@ pub struct Elements {
     pub plastic_strain: Vec<f64>,
     /// Accumulated plastic volumetric strain θ^p [-].
     pub plastic_volume: Vec<f64>,
+    /// Overstress Φ left outside the yield surface by the relaxation of
+    /// spec K1 [Pa] (0 without a relaxation time).
+    pub overstress: Vec<f64>,
     /// Number of bonds at the start.
     pub bonds0: Vec<u32>,
     /// Number of bonds broken so far.
@@ -126,6 +129,8 @@ pub enum PairState {
     /// Unbonded (a broken bond or a contact found by proximity): compression
     /// only, with Coulomb friction (spec §1.11).
     Contact = 1,
+    /// Nucleated, losing its capacity over the breaking time (spec K3).
+    Breaking = 2,
 }
 
 /// Per-pair state (spec §1.3). Both sides are stored.
@@ -157,6 +162,18 @@ pub struct Pairs {
     pub strength: Vec<f64>,
     /// State of each pair.
     pub state: Vec<PairState>,
+    /// Incubation windows (empty unless a material has an incubation time).
+    pub window: Vec<crate::kinetics::incubation::Window>,
+    /// χ at the last step (with `window`).
+    pub chi_prev: Vec<f32>,
+    /// σ_eq at the last step (with `window`) [Pa].
+    pub eq_prev: Vec<f32>,
+    /// Time of nucleation of a breaking pair [s].
+    pub break_t0: Vec<f64>,
+    /// Normal stress at nucleation, max(σ̄, 0) [Pa].
+    pub break_s0: Vec<f32>,
+    /// Shear stress at nucleation |τ̄| [Pa].
+    pub break_tau0: Vec<f32>,
 }
 
 impl Pairs {
@@ -192,6 +209,14 @@ impl Pairs {
         filter(&mut self.tau_j, keep);
         filter(&mut self.strength, keep);
         filter(&mut self.state, keep);
+        if !self.window.is_empty() {
+            filter(&mut self.window, keep);
+            filter(&mut self.chi_prev, keep);
+            filter(&mut self.eq_prev, keep);
+        }
+        filter(&mut self.break_t0, keep);
+        filter(&mut self.break_s0, keep);
+        filter(&mut self.break_tau0, keep);
     }
 
     /// Append a stress-free bonded pair.
@@ -219,5 +244,13 @@ impl Pairs {
         self.tau_j.push(DVec3::ZERO);
         self.strength.push(1.0);
         self.state.push(PairState::Bonded);
+        if !self.window.is_empty() {
+            self.window.push(Default::default());
+            self.chi_prev.push(0.0);
+            self.eq_prev.push(0.0);
+        }
+        self.break_t0.push(0.0);
+        self.break_s0.push(0.0);
+        self.break_tau0.push(0.0);
     }
 }

@@ -25,6 +25,7 @@
 //! element then gathers its pairs' values in a fixed order through a CSR
 //! incidence list, so results are bit-identical for any number of threads.
 
+use crate::kinetics::incubation::{Window, SLOTS};
 use crate::law::elastic::{normal_split, tangential_split, SideParams};
 use crate::material::{ElasticConstants, Material};
 use crate::math::Sym;
@@ -96,6 +97,8 @@ pub struct Workspace {
     de: Vec<f64>,
     /// Per-pair energy dissipated by friction in a step [J].
     de_fric: Vec<f64>,
+    /// Per-pair energy dissipated by the K3 cap of breaking pairs [J].
+    de_break: Vec<f64>,
 
     /// Per-element result of the plastic return: (M, σ'_mean, σ*_mean), or
     /// None if the element stayed elastic.
@@ -154,6 +157,7 @@ impl Workspace {
         self.dm = vec![0.0; n];
         self.de = vec![0.0; np];
         self.de_fric = vec![0.0; np];
+        self.de_break = vec![0.0; np];
         self.plastic = vec![None; n];
 
         self.inv_den = (0..np)
@@ -239,8 +243,21 @@ impl Simulation {
             // the two elements lose with their many-body term, so it is
             // booked as the change of the whole elastic energy.
             let found = self.fracture_candidates();
-            if !found.is_empty() {
+            let ending = if self.breaking > 0 {
+                self.end_breaking()
+            } else {
+                Vec::new()
+            };
+            if !found.is_empty() || !ending.is_empty() {
                 let before = self.elastic_energy();
+                for k in ending {
+                    self.make_contact(k);
+                    self.breaking -= 1;
+                }
+                self.breaking += found
+                    .iter()
+                    .filter(|f| self.breaking_time(f.0) > 0.0)
+                    .count() as u64;
                 self.break_pairs(found);
                 self.gather_stress_force(false);
                 self.energy.fracture += before - self.elastic_energy();
@@ -613,6 +630,17 @@ impl Simulation {
             self.dimension == Dimension::PlaneStrain,
         );
         let nus: Vec<f64> = self.ws.consts.iter().map(|c| c.nu).collect();
+        let t_break: Vec<f64> = self
+            .materials
+            .iter()
+            .map(|m| {
+                m.kinetics
+                    .as_ref()
+                    .map(|k| k.breaking_time.time(1.0))
+                    .unwrap_or(0.0)
+            })
+            .collect();
+        let t_end = self.time + self.dt;
         let bond_mean = |k: usize| {
             if plane {
                 (1.0 + nus[mat[k] as usize]) * bt[k] / 3.0
@@ -625,6 +653,7 @@ impl Simulation {
         let (dr, dm, n, r, consts, inv_den) =
             (&ws.dr, &ws.dm, &ws.n, &ws.r, &ws.consts, &ws.inv_den);
         let (pi, pj, qi, qj, state, area) = (&p.i, &p.j, &p.q_i, &p.q_j, &p.state, &p.area);
+        let (p_t0, p_s0, p_tau0) = (&p.break_t0, &p.break_s0, &p.break_tau0);
         (
             p.sigma_i.par_iter_mut(),
             p.sigma_j.par_iter_mut(),
@@ -634,11 +663,12 @@ impl Simulation {
             ws.t_j.par_iter_mut(),
             ws.de.par_iter_mut(),
             ws.de_fric.par_iter_mut(),
+            ws.de_break.par_iter_mut(),
         )
             .into_par_iter()
             .with_min_len(MIN_LEN)
             .enumerate()
-            .for_each(|(k, (si, sj, taui, tauj, ti, tj, de, dfric))| {
+            .for_each(|(k, (si, sj, taui, tauj, ti, tj, de, dfric, dbreak))| {
                 let (i, j) = (pi[k] as usize, pj[k] as usize);
                 let (mi, mj) = (mat[i], mat[j]);
                 match state[k] {
@@ -661,6 +691,45 @@ impl Simulation {
                         let s = normal_split(*si, *sj, dr[k], dm[i], dm[j], &sp);
                         *si = s.sigma;
                         *sj = s.sigma;
+                    }
+                    PairState::Breaking => {
+                        // K3: the bond law, then its capacity capped by
+                        // φ = 1 − (t − t₀)/t_br: σ̄ ≤ φσ₀ (compression is
+                        // not capped), |τ̄| ≤ φτ₀ + μ max(−σ̄, 0).
+                        let sp = side_params(consts, mi, mj, qi[k], qj[k], inv_den[k]);
+                        let s = normal_split(*si, *sj, dr[k], dm[i], dm[j], &sp);
+                        let t_br = t_break[mi as usize];
+                        let phi = (1.0 - (t_end - p_t0[k]) / t_br).clamp(0.0, 1.0);
+                        let (mbi, mbj) = (bond_mean(i), bond_mean(j));
+                        let mut sig = s.sigma;
+                        let cap_n = phi * p_s0[k] as f64;
+                        let mut lost = 0.0;
+                        if sig > cap_n {
+                            let d = sig - cap_n;
+                            // Dissipation 2B(new, trial − new) per side.
+                            lost += area[k] * sp.q_i / (2.0 * sp.g_i)
+                                * (cap_n * d - 0.5 * sp.d_i * mbi * d)
+                                + area[k] * sp.q_j / (2.0 * sp.g_j)
+                                    * (cap_n * d - 0.5 * sp.d_j * mbj * d);
+                            sig = cap_n;
+                        }
+                        *si = sig;
+                        *sj = sig;
+                        let mu =
+                            0.5 * (consts[mi as usize].friction + consts[mj as usize].friction);
+                        let cap_t = phi * p_tau0[k] as f64 + mu * (-sig).max(0.0);
+                        let t = (0.5 * (*taui + *tauj)).length();
+                        if t > cap_t {
+                            let f = if t > 0.0 { cap_t / t } else { 0.0 };
+                            lost += f
+                                * (1.0 - f)
+                                * area[k]
+                                * (sp.q_i * taui.length_squared() / (2.0 * sp.g_i)
+                                    + sp.q_j * tauj.length_squared() / (2.0 * sp.g_j));
+                            *taui *= f;
+                            *tauj *= f;
+                        }
+                        *dbreak = lost;
                     }
                     PairState::Contact => {
                         let (a, b) = (&consts[mi as usize], &consts[mj as usize]);
@@ -712,6 +781,10 @@ impl Simulation {
         } else if self.contacts > 0 {
             self.energy.friction += det_sum(&self.ws.de_fric);
             self.ws.de_fric.iter_mut().for_each(|v| *v = 0.0);
+        }
+        if self.breaking > 0 {
+            self.energy.fracture += det_sum(&self.ws.de_break);
+            self.ws.de_break.iter_mut().for_each(|v| *v = 0.0);
         }
     }
 
@@ -792,6 +865,7 @@ impl Simulation {
     /// passed on to the element's side of each pair (F23); the elastic
     /// energy the corrections remove is booked as plastic work.
     fn plastic_return(&mut self) {
+        let dt = self.dt;
         let materials = &self.materials;
         let consts = &self.ws.consts;
         let plane = self.dimension == Dimension::PlaneStrain;
@@ -802,17 +876,30 @@ impl Simulation {
             e.plastic_strain.par_iter_mut(),
             e.plastic_volume.par_iter_mut(),
             self.ws.plastic.par_iter_mut(),
+            e.overstress.par_iter_mut(),
         )
             .into_par_iter()
             .with_min_len(MIN_LEN)
             .enumerate()
-            .for_each(|(k, (st, ep, tp, out))| {
+            .for_each(|(k, (st, ep, tp, out, over))| {
                 *out = None;
                 let Some(model) = &materials[mat[k] as usize].plasticity else {
                     return;
                 };
                 let c = &consts[mat[k] as usize];
-                if let Some(r) = model.return_map(st, *ep, c.g, c.k) {
+                let t_rel = materials[mat[k] as usize]
+                    .kinetics
+                    .as_ref()
+                    .map(|kn| kn.relaxation_time.time(1.0))
+                    .unwrap_or(0.0);
+                let r = if t_rel > 0.0 {
+                    let (r, left) = model.relaxed_return(st, *ep, c.g, c.k, *over, dt / t_rel);
+                    *over = left;
+                    r
+                } else {
+                    model.return_map(st, *ep, c.g, c.k)
+                };
+                if let Some(r) = r {
                     let old_mean = st.mean();
                     *st = crate::plasticity::nikolaevsky::corrected(st, &r);
 
@@ -881,93 +968,167 @@ impl Simulation {
     }
 
     /// Drucker–Prager fracture of bonded pairs (F24, F25) on the element
-    /// stresses after plasticity: the pairs that break this step, with their
-    /// σ_eq and the mean stress of their pair tensor.
-    fn fracture_candidates(&self) -> Vec<(usize, f64, f64)> {
+    /// stresses after plasticity: the pairs that nucleate a crack this step,
+    /// with σ_eq, the mean stress of their pair tensor and the time of
+    /// nucleation. Without an incubation time a pair nucleates when
+    /// σ_eq ≥ σ_c (times its strength factor); with one, its window of
+    /// max(σ_eq, 0)/σ_c is advanced and it nucleates when χ crosses 1, the
+    /// time and stress interpolated within the step (spec K2).
+    fn fracture_candidates(&mut self) -> Vec<(usize, f64, f64, f64)> {
         let materials = &self.materials;
         let e = &self.elements;
-        let p = &self.pairs;
-        (0..p.len())
-            .into_par_iter()
-            .with_min_len(MIN_LEN)
-            .filter_map(|k| {
-                if p.state[k] != PairState::Bonded {
-                    return None;
+        let (t, dt) = (self.time, self.dt);
+        let p = &mut self.pairs;
+        let kinetic = !p.window.is_empty();
+        let mut scratch_w = Vec::new();
+        let mut scratch_c = Vec::new();
+        let mut scratch_e = Vec::new();
+        let (windows, chis, eqs) = if kinetic {
+            (&mut p.window, &mut p.chi_prev, &mut p.eq_prev)
+        } else {
+            (&mut scratch_w, &mut scratch_c, &mut scratch_e)
+        };
+        let (pi, pj, qi, qj, state, strength) = (&p.i, &p.j, &p.q_i, &p.q_j, &p.state, &p.strength);
+        let test = |k: usize,
+                    w: Option<(&mut Window, &mut f32, &mut f32)>|
+         -> Option<(usize, f64, f64, f64)> {
+            if state[k] != PairState::Bonded {
+                return None;
+            }
+            let (i, j) = (pi[k] as usize, pj[k] as usize);
+            let mi = &materials[e.material[i] as usize];
+            let m = if mi.fracture.is_some() {
+                mi
+            } else {
+                &materials[e.material[j] as usize]
+            };
+            let dp = m.fracture.as_ref()?;
+            let tp = crate::fracture::drucker_prager::pair_tensor(
+                &e.stress[i],
+                &e.stress[j],
+                qi[k],
+                qj[k],
+            );
+            let seq = dp.equivalent_stress(&tp);
+            let sc = dp.compressive_strength * strength[k];
+            let t_inc = m
+                .kinetics
+                .as_ref()
+                .map(|kn| kn.incubation_time.time(seq / sc))
+                .unwrap_or(0.0);
+            match w {
+                Some((win, chi_prev, eq_prev)) if t_inc > 0.0 => {
+                    // Trapezoid of the integrand over the step.
+                    let g = 0.5 * ((*eq_prev as f64).max(0.0) + seq.max(0.0)) / sc;
+                    win.add(g, t, dt, t_inc / SLOTS as f64);
+                    let chi = win.chi(t + dt, t_inc);
+                    let (c0, e0) = (*chi_prev as f64, *eq_prev as f64);
+                    *chi_prev = chi as f32;
+                    *eq_prev = seq as f32;
+                    if chi >= 1.0 {
+                        let f = ((1.0 - c0) / (chi - c0)).clamp(0.0, 1.0);
+                        Some((k, e0 + f * (seq - e0), tp.mean(), t + f * dt))
+                    } else {
+                        None
+                    }
                 }
-                let (i, j) = (p.i[k] as usize, p.j[k] as usize);
-                let dp = materials[e.material[i] as usize]
-                    .fracture
-                    .as_ref()
-                    .or(materials[e.material[j] as usize].fracture.as_ref())?;
-                let t = crate::fracture::drucker_prager::pair_tensor(
-                    &e.stress[i],
-                    &e.stress[j],
-                    p.q_i[k],
-                    p.q_j[k],
-                );
-                let seq = dp.equivalent_stress(&t);
-                (seq >= dp.compressive_strength * p.strength[k]).then_some((k, seq, t.mean()))
-            })
-            .collect()
+                _ => (seq >= sc).then_some((k, seq, tp.mean(), t + dt)),
+            }
+        };
+        if kinetic {
+            (
+                windows.par_iter_mut(),
+                chis.par_iter_mut(),
+                eqs.par_iter_mut(),
+            )
+                .into_par_iter()
+                .with_min_len(MIN_LEN)
+                .enumerate()
+                .filter_map(|(k, (w, c, q))| test(k, Some((w, c, q))))
+                .collect()
+        } else {
+            (0..state.len())
+                .into_par_iter()
+                .with_min_len(MIN_LEN)
+                .filter_map(|k| test(k, None))
+                .collect()
+        }
     }
 
-    /// Break the pairs found: each becomes a contact, its tensile stress
-    /// released and its shear capped at μ|σ̄| (spec §3.3, §1.12), and emits
-    /// a [`BreakEvent`].
-    fn break_pairs(&mut self, found: Vec<(usize, f64, f64)>) {
-        let consts = self.ws.consts.clone();
-        for (k, seq, mean) in found {
-            let p = &mut self.pairs;
-            let (i, j) = (p.i[k] as usize, p.j[k] as usize);
-            p.state[k] = PairState::Contact;
-            let sig = (0.5 * (p.sigma_i[k] + p.sigma_j[k])).min(0.0);
-            // The contact starts from the bond's normal stress: its
-            // reference length is set so that E_c h/r⁰ = σ̄ now (zero overlap
-            // for a bond that broke in tension), so the switch of law makes
-            // no jump of force and creates no energy.
-            {
-                let (ci, cj) = (
-                    &consts[self.elements.material[i] as usize],
-                    &consts[self.elements.material[j] as usize],
-                );
-                let r0 = p.q_i[k] + p.q_j[k];
-                let ec = r0 / (p.q_i[k] / ci.contact_modulus + p.q_j[k] / cj.contact_modulus);
-                let r = self.ws.r[k];
-                let scale = r / (1.0 + sig / ec) / r0;
-                p.q_i[k] *= scale;
-                p.q_j[k] *= scale;
-                self.ws.inv_den[k] = 1.0 / (ci.g * p.q_j[k] + cj.g * p.q_i[k]);
-            }
-            p.sigma_i[k] = sig;
-            p.sigma_j[k] = sig;
-            let mu = 0.5
-                * (consts[self.elements.material[i] as usize].friction
-                    + consts[self.elements.material[j] as usize].friction);
-            let t = (0.5 * (p.tau_i[k] + p.tau_j[k])).length();
-            let cap = mu * sig.abs();
-            if t > cap {
-                let f = if t > 0.0 { cap / t } else { 0.0 };
-                p.tau_i[k] *= f;
-                p.tau_j[k] *= f;
-            }
-            let nk = self.ws.n[k];
-            self.ws.t_i[k] = sig * nk + p.tau_i[k];
-            self.ws.t_j[k] = sig * nk + p.tau_j[k];
-            let (qi, rv) = (p.q_i[k], p.rvec[k]);
-            let frac = qi / (qi + p.q_j[k]);
+    /// Time of bond breaking t_br of pair `k` (0 without kinetics).
+    fn breaking_time(&self, k: usize) -> f64 {
+        let m = &self.materials[self.elements.material[self.pairs.i[k] as usize] as usize];
+        m.kinetics
+            .as_ref()
+            .map(|kn| kn.breaking_time.time(1.0))
+            .unwrap_or(0.0)
+    }
 
+    /// Turn pair `k` into a contact: its tensile stress released, its shear
+    /// capped at μ|σ̄| (spec §3.3, §1.12), and its reference length set so
+    /// that the contact law gives the bond's compressive stress at this
+    /// moment (zero overlap for a bond that broke in tension), so the switch
+    /// of law makes no jump of force and creates no energy.
+    fn make_contact(&mut self, k: usize) {
+        let consts = &self.ws.consts;
+        let p = &mut self.pairs;
+        let (i, j) = (p.i[k] as usize, p.j[k] as usize);
+        p.state[k] = PairState::Contact;
+        let sig = (0.5 * (p.sigma_i[k] + p.sigma_j[k])).min(0.0);
+        let (ci, cj) = (
+            &consts[self.elements.material[i] as usize],
+            &consts[self.elements.material[j] as usize],
+        );
+        let r0 = p.q_i[k] + p.q_j[k];
+        let ec = r0 / (p.q_i[k] / ci.contact_modulus + p.q_j[k] / cj.contact_modulus);
+        let scale = self.ws.r[k] / (1.0 + sig / ec) / r0;
+        p.q_i[k] *= scale;
+        p.q_j[k] *= scale;
+        self.ws.inv_den[k] = 1.0 / (ci.g * p.q_j[k] + cj.g * p.q_i[k]);
+        p.sigma_i[k] = sig;
+        p.sigma_j[k] = sig;
+        let mu = 0.5 * (ci.friction + cj.friction);
+        let t = (0.5 * (p.tau_i[k] + p.tau_j[k])).length();
+        let cap = mu * sig.abs();
+        if t > cap {
+            let f = if t > 0.0 { cap / t } else { 0.0 };
+            p.tau_i[k] *= f;
+            p.tau_j[k] *= f;
+        }
+        let nk = self.ws.n[k];
+        self.ws.t_i[k] = sig * nk + p.tau_i[k];
+        self.ws.t_j[k] = sig * nk + p.tau_j[k];
+        self.contacts += 1;
+    }
+
+    /// Nucleate the cracks found: with a breaking time the pair starts
+    /// losing its capacity (spec K3), without one it becomes a contact at
+    /// once. Each emits a [`BreakEvent`].
+    fn break_pairs(&mut self, found: Vec<(usize, f64, f64, f64)>) {
+        for (k, seq, mean, t_nuc) in found {
+            let (i, j) = (self.pairs.i[k] as usize, self.pairs.j[k] as usize);
+            if self.breaking_time(k) > 0.0 {
+                let p = &mut self.pairs;
+                p.state[k] = PairState::Breaking;
+                p.break_t0[k] = t_nuc;
+                p.break_s0[k] = (0.5 * (p.sigma_i[k] + p.sigma_j[k])).max(0.0) as f32;
+                p.break_tau0[k] = (0.5 * (p.tau_i[k] + p.tau_j[k])).length() as f32;
+            } else {
+                self.make_contact(k);
+            }
             self.elements.broken[i] += 1;
             self.elements.broken[j] += 1;
-            self.contacts += 1;
             self.broken_pairs += 1;
-            let xi = self.elements.pos[i];
+            let p = &self.pairs;
+            let frac = p.q_i[k] / (p.q_i[k] + p.q_j[k]);
+            let position = self.elements.pos[i] + frac * p.rvec[k];
             self.events.push(BreakEvent {
-                time: self.time + self.dt,
+                time: t_nuc,
                 step: self.steps + 1,
                 pair: k as u32,
                 i: i as u32,
                 j: j as u32,
-                position: xi + frac * rv,
+                position,
                 mode: if mean > 0.0 {
                     BreakMode::Tensile
                 } else {
@@ -977,5 +1138,16 @@ impl Simulation {
                 mean_stress: mean,
             });
         }
+    }
+
+    /// Breaking pairs whose breaking time has run out become contacts.
+    fn end_breaking(&mut self) -> Vec<usize> {
+        let t = self.time + self.dt;
+        (0..self.pairs.len())
+            .filter(|&k| {
+                self.pairs.state[k] == PairState::Breaking
+                    && t >= self.pairs.break_t0[k] + self.breaking_time(k)
+            })
+            .collect()
     }
 }

@@ -6,6 +6,7 @@ use crate::units::Dim;
 use glam::{DMat3, DVec3};
 use mca_core::fracture::DruckerPrager;
 use mca_core::geometry::GeometryReport;
+use mca_core::kinetics::{Kinetics, TimeLaw};
 use mca_core::loading::{Driver, Group, Selection};
 use mca_core::plasticity::{Hardening, Nikolaevsky};
 use mca_core::sim::{stability_limit, SimError};
@@ -130,6 +131,41 @@ pub fn build(text: &str, file: &str) -> Result<Built, ScenarioError> {
     );
     let plasticity = m.plasticity.as_ref().and_then(|p| plasticity(&mut c, p));
     let fracture = m.fracture.as_ref().and_then(|f| fracture(&mut c, f));
+    let kinetics = m.kinetics.as_ref().and_then(|k| {
+        let ks = k.get_ref();
+        let key = "material.kinetics";
+        let nn = |v: f64| v >= 0.0;
+        let what = "must not be negative";
+        let t_rel = c.optional(
+            &ks.relaxation_time,
+            &format!("{key}.relaxation_time"),
+            Dim::Time,
+            0.0,
+            nn,
+            what,
+        );
+        let t_inc = c.optional(
+            &ks.incubation_time,
+            &format!("{key}.incubation_time"),
+            Dim::Time,
+            0.0,
+            nn,
+            what,
+        );
+        let t_br = c.optional(
+            &ks.breaking_time,
+            &format!("{key}.breaking_time"),
+            Dim::Time,
+            0.0,
+            nn,
+            what,
+        );
+        Some(Kinetics {
+            relaxation_time: TimeLaw::Constant(t_rel?),
+            incubation_time: TimeLaw::Constant(t_inc?),
+            breaking_time: TimeLaw::Constant(t_br?),
+        })
+    });
 
     // Specimen.
     let s = sf.specimen.get_ref().clone();
@@ -403,6 +439,7 @@ pub fn build(text: &str, file: &str) -> Result<Built, ScenarioError> {
         plasticity,
         fracture,
         friction,
+        kinetics,
     };
     let limit = stability_limit(&material, Dimension::Three);
     if kappa > limit {
@@ -413,6 +450,44 @@ pub fn build(text: &str, file: &str) -> Result<Built, ScenarioError> {
             q.get_ref().to_string(),
             format!("is above the stability limit {limit:.3} for this material; use at most {limit:.3} (0.1 to 0.2 recommended)"),
         );
+    }
+    // The time step must resolve the kinetic times (spec §4.7).
+    if let (Some(kn), Some(ks)) = (&material.kinetics, &m.kinetics) {
+        let dt = kappa.min(limit) * d / material.p_wave_speed();
+        let ks = ks.get_ref();
+        for (t, per, q, name) in [
+            (
+                kn.incubation_time.min_time(),
+                20.0,
+                &ks.incubation_time,
+                "incubation_time",
+            ),
+            (
+                kn.breaking_time.min_time(),
+                10.0,
+                &ks.breaking_time,
+                "breaking_time",
+            ),
+        ] {
+            if t > 0.0 && dt > t / per {
+                let q = q.as_ref().unwrap();
+                c.bad_value(
+                    q.span(),
+                    &format!("material.kinetics.{name}"),
+                    q.get_ref().to_string(),
+                    format!(
+                        "is not resolved by the time step {}: it needs Δt ≤ {name}/{per:.0} = {}, {:.1} times smaller; lower run.time_step_factor to {:.3} or the element size",
+                        crate::units::format_quantity(dt, Dim::Time),
+                        crate::units::format_quantity(t / per, Dim::Time),
+                        dt / (t / per),
+                        kappa.min(limit) * (t / per) / dt
+                    ),
+                );
+            }
+        }
+        if !c.problems.is_empty() {
+            return Err(c.finish(file).unwrap_err());
+        }
     }
     let spec = SpecimenSpec {
         lattice,
@@ -811,6 +886,17 @@ pub fn build(text: &str, file: &str) -> Result<Built, ScenarioError> {
                         }
                     }
                 }
+            }
+        }
+        if let Some(kn) = ms.kinetics.as_mut() {
+            let kn = kn.get_mut();
+            for q in [
+                &mut kn.relaxation_time,
+                &mut kn.incubation_time,
+                &mut kn.breaking_time,
+            ] {
+                let v = q.as_ref().and_then(|q| si(q, Dim::Time)).unwrap_or(0.0);
+                *q = Some(sp(num(v)));
             }
         }
         if let Some(fr) = ms.fracture.as_mut() {

@@ -88,6 +88,25 @@ pub struct MaterialSection {
     /// Fracture of bonds.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fracture: Option<Spanned<FractureSection>>,
+    /// The three kinetic times.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kinetics: Option<Spanned<KineticsSection>>,
+}
+
+/// `[material.kinetics]`: relaxation, incubation and breaking times (each
+/// 0 by default, the quasi-static model).
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct KineticsSection {
+    /// Relaxation time of local stresses t_rel (K1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub relaxation_time: Option<Q>,
+    /// Incubation time of crack nucleation t_inc (K2).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub incubation_time: Option<Q>,
+    /// Time of bond breaking t_br (K3).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub breaking_time: Option<Q>,
 }
 
 /// `[material.plasticity]`: Nikolaevsky's model (Mises–Schleicher yield).

@@ -149,6 +149,46 @@ impl Nikolaevsky {
     }
 }
 
+impl Nikolaevsky {
+    /// The kinetic return of spec K1 (ramp-exact form): the overstress
+    /// relaxes over t_rel instead of vanishing. `phi_prev` is the overstress
+    /// left after the previous step and `h` = Δt/t_rel. Returns the return
+    /// (None if there is no flow this step) and the overstress left.
+    pub fn relaxed_return(
+        &self,
+        trial: &Sym,
+        ep: f64,
+        g: f64,
+        k: f64,
+        phi_prev: f64,
+        h: f64,
+    ) -> (Option<Return>, f64) {
+        let s_int = trial.von_mises();
+        let mean = trial.mean();
+        let (y, hard) = self.yield_at(ep);
+        let phi = s_int + 3.0 * self.alpha * mean - y;
+        if phi <= 0.0 {
+            return (None, 0.0);
+        }
+        let left = crate::kinetics::relaxation::overstress(phi_prev.min(phi), phi, h);
+        let lam = self.dilatancy;
+        let dl = (phi - left) / (3.0 * g + 3.0 * self.alpha * k * lam + hard);
+        if dl <= 0.0 || s_int <= 0.0 {
+            return (None, phi);
+        }
+        let m = (1.0 - 3.0 * g * dl / s_int).max(0.0);
+        (
+            Some(Return {
+                m,
+                mean: mean - k * lam * dl,
+                dlambda: dl,
+                dtheta: lam * dl,
+            }),
+            left,
+        )
+    }
+}
+
 /// Apply a return to a trial tensor: σ' = σ'_mean I + M s*.
 pub fn corrected(trial: &Sym, r: &Return) -> Sym {
     trial.deviator().scale(r.m).add(&Sym::iso(r.mean))

@@ -15,6 +15,7 @@ pub fn material(nu: f64) -> Material {
         plasticity: None,
         fracture: None,
         friction: 0.0,
+        kinetics: None,
     }
 }
 

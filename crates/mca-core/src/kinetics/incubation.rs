@@ -1,0 +1,113 @@
+//! Incubation of crack nucleation (spec K2): a bonded pair nucleates a
+//! crack when
+//!
+//! χ(t) = (1/t_inc) ∫_{t−t_inc}^{t} max(σ_eq(s), 0)/σ_c ds ≥ 1,
+//!
+//! the a = 1 incubation-time criterion of Petrov and Morozov applied to the
+//! Drucker–Prager equivalent stress.
+//!
+//! **Window.** The integral is kept in a ring of [`SLOTS`] slots of length
+//! t_inc/[`SLOTS`], each holding the integral over its slot, plus the
+//! integral over the partly filled current slot. The slot clock is global
+//! (slot k spans [k, k+1)·t_inc/N of simulated time), so a pair stores only
+//! its slots and its partial sum. The window integral is the partial sum,
+//! the N − 1 newest full slots, and the fraction of the oldest slot still
+//! inside the window; its error is at most 1/(8N²) of the window for a
+//! linear ramp (0.2% at N = 8). Memory per pair: 8 + 1 values in f32, plus
+//! the previous χ and σ_eq for the crossing interpolation: 44 bytes.
+
+/// Slots of the ring.
+pub const SLOTS: usize = 8;
+
+/// The incubation memory of one pair.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Window {
+    /// Integrals of max(σ_eq, 0)/σ_c over the completed slots [s].
+    pub slots: [f32; SLOTS],
+    /// Integral over the current, partly filled slot [s].
+    pub partial: f32,
+}
+
+impl Window {
+    /// Add the integrand `g` = max(σ_eq, 0)/σ_c held over (t, t + dt],
+    /// with slots of length `slot` [s]. `dt` must not exceed `slot`.
+    #[inline]
+    pub fn add(&mut self, g: f64, t: f64, dt: f64, slot: f64) {
+        let s0 = (t / slot).floor();
+        let boundary = (s0 + 1.0) * slot;
+        if t + dt <= boundary {
+            self.partial += (g * dt) as f32;
+        } else {
+            let first = g * (boundary - t);
+            let k = (s0 as i64).rem_euclid(SLOTS as i64) as usize;
+            self.slots[k] = self.partial + first as f32;
+            self.partial = (g * (t + dt - boundary)) as f32;
+        }
+    }
+
+    /// χ at time `t` for incubation time `t_inc` (slot = t_inc / N).
+    #[inline]
+    pub fn chi(&self, t: f64, t_inc: f64) -> f64 {
+        let slot = t_inc / SLOTS as f64;
+        let x = t / slot;
+        let s = x.floor();
+        let phase = x - s;
+        let cur = (s as i64).rem_euclid(SLOTS as i64) as usize;
+        let mut sum = self.partial as f64;
+        for m in 1..SLOTS {
+            sum += self.slots[(cur + SLOTS - m) % SLOTS] as f64;
+        }
+        // The oldest slot sits where the current one will be stored.
+        sum += (1.0 - phase) * self.slots[cur] as f64;
+        sum / t_inc
+    }
+}
+
+/// Closed-form stress at nucleation under linear loading σ = σ̇ t (spec
+/// K0c, K-DIF1): σ_c + σ̇ t_inc / 2 while σ̇ t_inc ≤ 2 σ_c, √(2 σ_c σ̇ t_inc)
+/// above.
+pub fn nucleation_stress(sigma_c: f64, rate: f64, t_inc: f64) -> f64 {
+    let x = rate * t_inc;
+    if x <= 2.0 * sigma_c {
+        sigma_c + 0.5 * x
+    } else {
+        (2.0 * sigma_c * x).sqrt()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Feed a linear ramp and find the crossing; compare with the closed form.
+    #[test]
+    fn the_window_reproduces_the_closed_form_under_a_ramp() {
+        let (sc, t_inc) = (1.0, 1.0);
+        for x in [0.01, 0.1, 1.0, 3.0, 10.0, 100.0] {
+            let rate = x * sc / t_inc;
+            let dt = t_inc / 400.0;
+            let mut w = Window::default();
+            let (mut t, mut chi_prev, mut s_prev) = (0.0f64, 0.0f64, 0.0f64);
+            let got = loop {
+                let s = rate * (t + dt);
+                // Midpoint of the step for the integrand.
+                w.add(
+                    0.5 * (s + rate * t).max(0.0) / sc,
+                    t,
+                    dt,
+                    t_inc / SLOTS as f64,
+                );
+                t += dt;
+                let chi = w.chi(t, t_inc);
+                if chi >= 1.0 {
+                    let f = (1.0 - chi_prev) / (chi - chi_prev);
+                    break s_prev + f * (s - s_prev);
+                }
+                chi_prev = chi;
+                s_prev = s;
+            };
+            let want = nucleation_stress(sc, rate, t_inc);
+            assert!((got / want - 1.0).abs() < 0.003, "x {x}: {got} vs {want}");
+        }
+    }
+}
