@@ -46,6 +46,18 @@ enum Command {
         /// Scenario file (TOML).
         scenario: PathBuf,
     },
+    /// Estimate the kinetic times from standard test data (see the README
+    /// for the data file) and write a material block for a scenario.
+    Calibrate {
+        /// Data file (TOML).
+        data: PathBuf,
+        /// Output directory [default: out/<data name>-calibration].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Replace the results of an earlier calibration there.
+        #[arg(long)]
+        force: bool,
+    },
 }
 
 /// An error with its exit status.
@@ -78,6 +90,7 @@ fn main() -> ExitCode {
             force,
         } => run(&scenario, out, threads, force),
         Command::Check { scenario } => check(&scenario),
+        Command::Calibrate { data, out, force } => calibrate(&data, out, force),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -241,6 +254,102 @@ fn run(
     for (k, v) in &outcome.measured {
         eprintln!("  {k} = {v:.6e}");
     }
+    Ok(())
+}
+
+fn calibrate(path: &Path, out: Option<PathBuf>, force: bool) -> Result<(), Fail> {
+    use mca_lab::calibrate::Mode;
+    let name = path.display().to_string();
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| bad_input(format!("{name}: cannot be read: {e}")))?;
+    let data =
+        mca_io::calibration_data::read(&text, &name).map_err(|e| bad_input(e.to_string()))?;
+    let c = data.calibrate();
+    let q = |v: f64| format_quantity(v, Dim::Time);
+    let mut report = String::new();
+    report.push_str(&format!("calibration of {name}\n"));
+    report.push_str(&format!(
+        "relaxation time t_rel = {}\n",
+        q(c.relaxation_time)
+    ));
+    report.push_str(&format!(
+        "incubation time t_inc = {}\n",
+        q(c.incubation_time)
+    ));
+    report.push_str(&format!(
+        "breaking time t_br = {} (element size / Rayleigh wave speed {})\n",
+        q(c.breaking_time),
+        format_quantity(data.material.rayleigh_wave_speed(), Dim::Velocity)
+    ));
+    let mode = |m: Mode| {
+        if m == Mode::Tension {
+            "tension"
+        } else {
+            "compression"
+        }
+    };
+    for (p, fit) in data.dif.iter().zip(&c.dif_fit) {
+        report.push_str(&format!(
+            "DIF point, {} at {}: measured {:.3}, model {:.3} ({:+.1}%)\n",
+            mode(p.mode),
+            format_quantity(p.strain_rate, Dim::Rate),
+            p.dif,
+            fit,
+            100.0 * (fit / p.dif - 1.0)
+        ));
+    }
+    for (p, fit) in data.yields.iter().zip(&c.yield_fit) {
+        report.push_str(&format!(
+            "yield point, {} at {}: measured {}, model {} ({:+.1}%)\n",
+            mode(p.mode),
+            format_quantity(p.strain_rate, Dim::Rate),
+            format_quantity(p.stress, Dim::Pressure),
+            format_quantity(*fit, Dim::Pressure),
+            100.0 * (fit / p.stress - 1.0)
+        ));
+    }
+    for n in &c.notes {
+        report.push_str(&format!("note: {n}\n"));
+    }
+    let m = &data.material;
+    let block = format!(
+        "# Material block from `mca calibrate {name}`: paste it into a scenario.\n\
+         # The strengths are the quasi-static ones of the data; as element-scale\n\
+         # inputs they may need adjusting so that a specimen reproduces them.\n\
+         [material]\nname = \"{}\"\ndensity = {}\nyoungs_modulus = {}\npoisson_ratio = {}\n\n\
+         [material.fracture]\ncompressive_strength = {}\ntensile_strength = {}\n\n\
+         [material.kinetics]\nrelaxation_time = \"{}\"\nincubation_time = \"{}\"\nbreaking_time = \"{}\"\n",
+        m.name,
+        m.density,
+        m.youngs_modulus,
+        m.poisson_ratio,
+        data.compressive_strength,
+        data.tensile_strength,
+        q(c.relaxation_time),
+        q(c.incubation_time),
+        q(c.breaking_time),
+    );
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "data".into());
+    let dir = out.unwrap_or_else(|| PathBuf::from("out").join(format!("{stem}-calibration")));
+    if dir.join("material.toml").exists() && !force {
+        return Err(bad_input(format!(
+            "{} exists; pass --force to replace it, or choose another --out",
+            dir.join("material.toml").display()
+        )));
+    }
+    std::fs::create_dir_all(&dir)
+        .map_err(|e| failed(format!("cannot create {}: {e}", dir.display())))?;
+    mca_io::atomic::write_atomic(&dir.join("material.toml"), block.as_bytes())
+        .and_then(|_| mca_io::atomic::write_atomic(&dir.join("report.txt"), report.as_bytes()))
+        .map_err(|e| failed(format!("cannot write to {}: {e}", dir.display())))?;
+    print!("{report}");
+    println!(
+        "material block written to {}",
+        dir.join("material.toml").display()
+    );
     Ok(())
 }
 

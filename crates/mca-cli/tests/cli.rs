@@ -236,3 +236,63 @@ fn a_fracturing_cell_logs_its_cracks_at_the_tensile_strength() {
     }
     assert_eq!(s["tensile_cracks"].as_f64(), Some(rows.len() as f64));
 }
+
+#[test]
+fn calibrate_writes_a_material_block_and_a_line_per_point() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("cal");
+    let o = mca(&[
+        "calibrate",
+        "examples/concrete-data.toml",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let report = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert_eq!(
+        report
+            .lines()
+            .filter(|l| l.starts_with("DIF point, tension at "))
+            .count(),
+        3,
+        "{report}"
+    );
+    assert!(
+        report.contains("cannot determine the relaxation time"),
+        "{report}"
+    );
+    let block = std::fs::read_to_string(out.join("material.toml")).unwrap();
+    // The block is a valid material section: it builds into a scenario.
+    let scenario = format!(
+        "{block}\n[specimen]\nshape = \"box\"\nsize = [\"6 mm\", \"6 mm\", \"6 mm\"]\nelement_size = \"1 mm\"\n\n[run]\nduration = \"1 us\"\ntime_step_factor = 0.02\n"
+    );
+    let f = tmp.path().join("s.toml");
+    std::fs::write(&f, scenario).unwrap();
+    let c = mca(&["check", f.to_str().unwrap()]);
+    assert_eq!(c.status.code(), Some(0), "{}", stderr(&c));
+    // A second calibration into the same place is refused without --force.
+    let again = mca(&[
+        "calibrate",
+        "examples/concrete-data.toml",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(again.status.code(), Some(2));
+}
+
+#[test]
+fn calibrate_refuses_bad_data() {
+    for (name, want) in [
+        ("no-points", "no-points.toml:1: dif: no data points: give at least one [[dif]] (strain rate, DIF) point"),
+        ("dif-below-half", "dif-below-half.toml:12: dif[0].dif = 0.3: must be at least 0.5 (a dynamic strength over the quasi-static one)"),
+        ("negative-rate", "negative-rate.toml:11: dif[0].strain_rate = \"-10 /s\": must be a positive strain rate"),
+        ("missing-strength", "missing-strength.toml:1: material: missing key `tensile_strength`"),
+    ] {
+        let tmp = tempfile::tempdir().unwrap();
+        let out = tmp.path().join("c");
+        let o = mca(&["calibrate", &format!("tests/calibration/bad/{name}.toml"), "--out", out.to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(2), "{name}");
+        assert_eq!(stderr(&o), format!("error: tests/calibration/bad/{want}\n"), "{name}");
+        assert!(!out.exists(), "{name}: output left behind");
+    }
+}

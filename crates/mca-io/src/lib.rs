@@ -6,6 +6,7 @@
 
 pub mod atomic;
 pub mod build;
+pub mod calibration_data;
 pub mod output;
 pub mod scenario;
 pub mod units;

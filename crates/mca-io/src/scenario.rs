@@ -432,8 +432,16 @@ pub fn line_of(text: &str, offset: usize) -> usize {
 
 /// Parse the TOML of a scenario (syntax, types, unknown and missing keys).
 pub fn parse(text: &str, file: &str) -> Result<ScenarioFile, ScenarioError> {
+    parse_with(text, file)
+}
+
+/// Parse TOML into any schema, with the errors of [`parse`].
+pub fn parse_with<T: serde::de::DeserializeOwned>(
+    text: &str,
+    file: &str,
+) -> Result<T, ScenarioError> {
     let de = toml::Deserializer::new(text);
-    serde_path_to_error::deserialize::<_, ScenarioFile>(de).map_err(|e| {
+    serde_path_to_error::deserialize::<_, T>(de).map_err(|e| {
         // Spanned values add a private segment to the path: drop it.
         let path = e
             .path()

@@ -7,3 +7,4 @@
 pub mod run;
 
 pub use run::{Measures, Observer, Outcome, Plan, Row, WaveProbe};
+pub mod calibrate;
