@@ -66,7 +66,11 @@ fn inelastic(c: &mut Criterion) {
     use mca_core::plasticity::{Hardening, Nikolaevsky};
     let mut group = c.benchmark_group("plastic_fracture_fcc_100k");
     group.sample_size(10);
-    for (label, scale) in [("models_idle", 1e6), ("models_active", 1e-3)] {
+    for (label, scale, kinetic) in [
+        ("models_idle", 1e6, false),
+        ("models_active", 1e-3, false),
+        ("kinetic_idle", 1e6, true),
+    ] {
         let mut sim = fcc_box(100_000);
         sim.materials[0].plasticity = Some(Nikolaevsky {
             yield_stress: 20e6 * scale,
@@ -81,6 +85,18 @@ fn inelastic(c: &mut Criterion) {
             seed: 1,
         });
         sim.materials[0].friction = 0.5;
+        if kinetic {
+            use mca_core::kinetics::{Kinetics, TimeLaw};
+            sim.materials[0].kinetics = Some(Kinetics {
+                relaxation_time: TimeLaw::Constant(2e-6),
+                incubation_time: TimeLaw::Constant(20e-6),
+                breaking_time: TimeLaw::Constant(0.5e-6),
+            });
+            let np = sim.pairs.len();
+            sim.pairs.window = vec![Default::default(); np];
+            sim.pairs.chi_prev = vec![0.0; np];
+            sim.pairs.eq_prev = vec![0.0; np];
+        }
         sim.contact_detection = true;
         sim.refresh();
         let pool = rayon::ThreadPoolBuilder::new()
