@@ -83,18 +83,13 @@ fn incubation_time_is_recovered_from_the_models_own_dif_points() {
         });
         m.kinetics = Some(times(0.0, t_inc));
         let mut s = cell(m, rate);
-        let mut prev = 0.0;
         let dif = loop {
             s.step();
             if !s.events.is_empty() {
-                // The axial stress at nucleation over the static strength.
+                // σ_eq at nucleation over σ_c: the axial stress over σ_t.
                 break s.events[0].sigma_eq / 40e6;
             }
-            prev = s.average_stress().0[0];
-            assert!(
-                s.steps < 3_000_000,
-                "no nucleation at {rate} /s ({prev:e} Pa)"
-            );
+            assert!(s.steps < 3_000_000, "no nucleation at {rate} /s");
         };
         pts.push(DifPoint {
             mode: Mode::Tension,
