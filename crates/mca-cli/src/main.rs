@@ -345,12 +345,64 @@ fn calibrate(path: &Path, out: Option<PathBuf>, force: bool) -> Result<(), Fail>
     mca_io::atomic::write_atomic(&dir.join("material.toml"), block.as_bytes())
         .and_then(|_| mca_io::atomic::write_atomic(&dir.join("report.txt"), report.as_bytes()))
         .map_err(|e| failed(format!("cannot write to {}: {e}", dir.display())))?;
+    if !data.dif.is_empty() {
+        use mca_io::plot::{log_x_plot, Series};
+        let (lo, hi) = data.dif.iter().fold((f64::INFINITY, 0.0f64), |(a, b), p| {
+            (a.min(p.strain_rate), b.max(p.strain_rate))
+        });
+        let (lo, hi) = (lo / 10.0, hi * 10.0);
+        let mut series = Vec::new();
+        for (mode, s, color) in [
+            (Mode::Tension, data.tensile_strength, [200, 40, 40]),
+            (Mode::Compression, data.compressive_strength, [40, 80, 200]),
+        ] {
+            let pts: Vec<(f64, f64)> = data
+                .dif
+                .iter()
+                .filter(|p| p.mode == mode)
+                .map(|p| (p.strain_rate, p.dif))
+                .collect();
+            if pts.is_empty() {
+                continue;
+            }
+            let curve = (0..=200)
+                .map(|k| {
+                    let r = lo * (hi / lo).powf(k as f64 / 200.0);
+                    (
+                        r,
+                        mca_lab::calibrate::model_dif(m.youngs_modulus, s, r, c.incubation_time),
+                    )
+                })
+                .collect();
+            series.push(Series {
+                points: curve,
+                color,
+                markers: false,
+                label: format!("model, {}", mode_name(mode)),
+            });
+            series.push(Series {
+                points: pts,
+                color,
+                markers: true,
+                label: format!("data, {}", mode_name(mode)),
+            });
+        }
+        log_x_plot(&dir.join("dif.png"), &series, "strain rate [1/s]", "DIF")
+            .map_err(|e| failed(format!("cannot write dif.png: {e}")))?;
+    }
     print!("{report}");
     println!(
         "material block written to {}",
         dir.join("material.toml").display()
     );
     Ok(())
+}
+
+fn mode_name(m: mca_lab::calibrate::Mode) -> &'static str {
+    match m {
+        mca_lab::calibrate::Mode::Tension => "tension",
+        mca_lab::calibrate::Mode::Compression => "compression",
+    }
 }
 
 fn check(scenario: &Path) -> Result<(), Fail> {

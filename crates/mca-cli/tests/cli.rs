@@ -261,6 +261,8 @@ fn calibrate_writes_a_material_block_and_a_line_per_point() {
         report.contains("cannot determine the relaxation time"),
         "{report}"
     );
+    let png = std::fs::read(out.join("dif.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
     let block = std::fs::read_to_string(out.join("material.toml")).unwrap();
     // The block is a valid material section: it builds into a scenario.
     let scenario = format!(

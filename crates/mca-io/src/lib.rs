@@ -8,6 +8,7 @@ pub mod atomic;
 pub mod build;
 pub mod calibration_data;
 pub mod output;
+pub mod plot;
 pub mod scenario;
 pub mod units;
 pub mod vtu;
