@@ -37,6 +37,7 @@ const BAD: &[(&str, &str)] = &[
     ("fracture-compressive-below-tensile", "fracture-compressive-below-tensile.toml:7: material.fracture.compressive_strength = \"4 MPa\": must not be below tensile_strength"),
     ("negative-friction", "negative-friction.toml:5: material.friction = -0.3: must not be negative"),
     ("kinetics-unresolved", "kinetics-unresolved.toml:11: material.kinetics.incubation_time = \"0.2 us\": is not resolved by the time step 40.25 ns: it needs Δt ≤ incubation_time/20 = 10 ns, 4.0 times smaller; lower run.time_step_factor to 0.037 or the element size"),
+    ("plane-cylinder", "plane-cylinder.toml:9: specimen.shape = \"cylinder\": is a 3D shape; in 2D use \"box\" (a rectangle) or \"disc\""),
     ("hardening-table-not-increasing", "hardening-table-not-increasing.toml:8: material.plasticity.hardening_table.plastic_strain = [0.0, 0.02, 0.01]: must start at 0 and increase strictly"),
 ];
 
@@ -280,6 +281,27 @@ fn calibrate_writes_a_material_block_and_a_line_per_point() {
         out.to_str().unwrap(),
     ]);
     assert_eq!(again.status.code(), Some(2));
+}
+
+#[test]
+fn plane_strain_compression_example_recovers_e_and_nu() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("pc");
+    let o = mca(&[
+        "run",
+        "examples/plane-compression.toml",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let s = summary(&out);
+    let e = s["youngs_modulus_pa"].as_f64().unwrap();
+    let nu = s["poisson_ratio"].as_f64().unwrap();
+    assert!((e / 30e9 - 1.0).abs() < 0.03, "E = {e:e}");
+    assert!((nu - 0.2).abs() < 0.01, "ν = {nu}");
+    // The frames of a 2D run lie in the plane z = 0.
+    let pvd = std::fs::read_to_string(out.join("frames.pvd")).unwrap();
+    assert!(pvd.contains("elements_000000.vtu"));
 }
 
 #[test]

@@ -111,5 +111,61 @@ fn inelastic(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, elastic, inelastic);
+/// A 100 000-element hexagonal plate in plane strain with the full law
+/// (plasticity, fracture, contacts, kinetic times), idle.
+fn plane(c: &mut Criterion) {
+    use mca_core::fracture::DruckerPrager;
+    use mca_core::kinetics::{Kinetics, TimeLaw};
+    use mca_core::plasticity::{Hardening, Nikolaevsky};
+    let d = 1e-3;
+    // Hexagonal: 2/√3 elements per d².
+    let side = (100_000f64 * 3f64.sqrt() / 2.0).sqrt() * d;
+    let spec = Specimen::build(&SpecimenSpec {
+        lattice: Lattice::Hexagonal,
+        element_size: d,
+        shape: Shape::Box {
+            size: DVec3::new(side, side, d),
+        },
+        jitter: 0.0,
+        seed: 1,
+        periodic: [false; 3],
+    })
+    .unwrap();
+    let mut mat = fcc_box(10).materials[0].clone();
+    mat.plasticity = Some(Nikolaevsky {
+        yield_stress: 20e12,
+        alpha: 0.3,
+        dilatancy: 0.1,
+        hardening: Hardening::Linear { modulus: 0.0 },
+    });
+    mat.fracture = Some(DruckerPrager {
+        compressive_strength: 60e12,
+        tensile_strength: 6e12,
+        weibull_modulus: None,
+        seed: 1,
+    });
+    mat.kinetics = Some(Kinetics {
+        relaxation_time: TimeLaw::Constant(2e-6),
+        incubation_time: TimeLaw::Constant(20e-6),
+        breaking_time: TimeLaw::Constant(0.5e-6),
+    });
+    let n = spec.positions.len();
+    let mut sim = Simulation::new(&spec, vec![mat], vec![0; n], 0.15).unwrap();
+    for (k, v) in sim.elements.vel.iter_mut().enumerate() {
+        *v = DVec3::new((k as f64 * 0.37).sin(), (k as f64 * 0.91).cos(), 0.0) * 0.1;
+    }
+    let mut group = c.benchmark_group("plane_strain_hex_100k");
+    group.sample_size(10);
+    group.throughput(Throughput::Elements(n as u64));
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    group.bench_function("full_law_threads_1", |b| {
+        b.iter(|| pool.install(|| sim.step()))
+    });
+    group.finish();
+}
+
+criterion_group!(benches, elastic, inelastic, plane);
 criterion_main!(benches);

@@ -178,19 +178,31 @@ pub fn build(text: &str, file: &str) -> Result<Built, ScenarioError> {
         |v| v > 0.0,
         "must be positive",
     );
-    let packing = match &s.packing {
-        None => Some("fcc"),
-        Some(p) => c.choice(
-            p,
-            "specimen.packing",
-            &["fcc", "simple-cubic", "jittered-fcc"],
-        ),
+    let plane = match &sf.dimension {
+        None => false,
+        Some(v) if *v.get_ref() == 3 => false,
+        Some(v) if *v.get_ref() == 2 => true,
+        Some(v) => {
+            c.bad_value(
+                v.span(),
+                "dimension",
+                v.get_ref().to_string(),
+                "must be 2 (plane strain) or 3".into(),
+            );
+            false
+        }
     };
-    let jitter_default = if packing == Some("jittered-fcc") {
-        0.05
+    let packings: &[&str] = if plane {
+        &["hexagonal", "square", "jittered-hexagonal"]
     } else {
-        0.0
+        &["fcc", "simple-cubic", "jittered-fcc"]
     };
+    let packing = match &s.packing {
+        None => Some(packings[0]),
+        Some(p) => c.choice(p, "specimen.packing", packings),
+    };
+    let jittered = packing == Some(packings[2]);
+    let jitter_default = if jittered { 0.05 } else { 0.0 };
     let jitter = c.optional(
         &s.jitter,
         "specimen.jitter",
@@ -199,13 +211,13 @@ pub fn build(text: &str, file: &str) -> Result<Built, ScenarioError> {
         |v| (0.0..=0.15).contains(&v),
         "must be between 0 and 0.15 (a fraction of the element size)",
     );
-    if let (Some(j), Some(p)) = (&s.jitter, packing) {
-        if p != "jittered-fcc" && !matches!(j.get_ref(), Quantity::Number(v) if *v == 0.0) {
+    if let (Some(j), Some(_)) = (&s.jitter, packing) {
+        if !jittered && !matches!(j.get_ref(), Quantity::Number(v) if *v == 0.0) {
             c.bad_value(
                 j.span(),
                 "specimen.jitter",
                 j.get_ref().to_string(),
-                "applies only to packing = \"jittered-fcc\"".into(),
+                format!("applies only to packing = \"{}\"", packings[2]),
             );
         }
     }
@@ -259,6 +271,21 @@ pub fn build(text: &str, file: &str) -> Result<Built, ScenarioError> {
     let shape = match shape_name {
         Some("box") => match &s.size {
             Some(v) => {
+                // In 2D the size is [x, y], the thickness apart (default d).
+                let v2;
+                let v = if plane && v.get_ref().len() == 2 {
+                    let th = match (&s.thickness, d) {
+                        (Some(t), _) => t.get_ref().clone(),
+                        (None, Some(d)) => Quantity::Number(d),
+                        (None, None) => Quantity::Number(1.0),
+                    };
+                    let mut vals = v.get_ref().clone();
+                    vals.push(th);
+                    v2 = Spanned::new(v.span(), vals);
+                    &v2
+                } else {
+                    v
+                };
                 let sz = vector(&mut c, v, "specimen.size", Dim::Length);
                 if let Some(sz) = sz {
                     if sz.min_element() <= 0.0 {
@@ -281,6 +308,15 @@ pub fn build(text: &str, file: &str) -> Result<Built, ScenarioError> {
                 None
             }
         },
+        Some("cylinder") if plane => {
+            c.bad_value(
+                s.shape.span(),
+                "specimen.shape",
+                "\"cylinder\"".into(),
+                "is a 3D shape; in 2D use \"box\" (a rectangle) or \"disc\"".into(),
+            );
+            None
+        }
         Some("cylinder") => {
             let dia = need(&mut c, &s.diameter, "specimen.diameter");
             let len = need(&mut c, &s.length, "specimen.length");
@@ -296,6 +332,7 @@ pub fn build(text: &str, file: &str) -> Result<Built, ScenarioError> {
         Some("disc") => {
             let dia = need(&mut c, &s.diameter, "specimen.diameter");
             let th = need(&mut c, &s.thickness, "specimen.thickness");
+            let axis = if plane { Some(Axis::Z) } else { axis };
             match (dia, th, axis) {
                 (Some(diameter), Some(thickness), Some(axis)) => Some(Shape::Disc {
                     diameter,
@@ -309,12 +346,19 @@ pub fn build(text: &str, file: &str) -> Result<Built, ScenarioError> {
     };
     let lattice = match packing {
         Some("simple-cubic") => Lattice::SimpleCubic,
+        Some("hexagonal") | Some("jittered-hexagonal") => Lattice::Hexagonal,
+        Some("square") => Lattice::Square,
         _ => Lattice::Fcc,
+    };
+    let dimension = if plane {
+        Dimension::PlaneStrain
+    } else {
+        Dimension::Three
     };
     // Absurd sizes are refused before anything is allocated.
     if let (Some(shape), Some(d)) = (&shape, d) {
         let e = shape.extent();
-        let count = e.x * e.y * e.z / lattice.nominal_volume(d, 0.0);
+        let count = e.x * e.y * e.z / lattice.nominal_volume(d, e.z);
         if count > MAX_ELEMENTS {
             c.bad_value(
                 s.element_size.span(),
@@ -441,7 +485,7 @@ pub fn build(text: &str, file: &str) -> Result<Built, ScenarioError> {
         friction,
         kinetics,
     };
-    let limit = stability_limit(&material, Dimension::Three);
+    let limit = stability_limit(&material, dimension);
     if kappa > limit {
         let q = run.time_step_factor.as_ref().unwrap();
         c.bad_value(

@@ -354,6 +354,9 @@ pub struct MeasureSection {
 #[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct ScenarioFile {
+    /// 3 (default) or 2 (plane strain).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dimension: Option<Spanned<i64>>,
     /// Material.
     pub material: Spanned<MaterialSection>,
     /// Specimen.

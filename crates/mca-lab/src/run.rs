@@ -249,11 +249,23 @@ impl Plan {
         if self.measures.moduli {
             let fit: Vec<&Row> = rows.iter().filter(|r| r.time > self.ramp).collect();
             let (e, nu) = fit_moduli(&fit);
-            if let Some(e) = e {
-                measured.insert("youngs_modulus_pa".to_string(), e);
-            }
-            if let Some(nu) = nu {
-                measured.insert("poisson_ratio".to_string(), nu);
+            if self.sim.dimension == mca_core::Dimension::PlaneStrain {
+                // In plane strain the curve gives E' = E/(1 − ν²) and
+                // ν' = ν/(1 − ν); report both and the 3D constants.
+                if let (Some(ep), Some(nup)) = (e, nu) {
+                    measured.insert("plane_strain_modulus_pa".to_string(), ep);
+                    measured.insert("plane_strain_poisson_ratio".to_string(), nup);
+                    let nu3 = nup / (1.0 + nup);
+                    measured.insert("youngs_modulus_pa".to_string(), ep * (1.0 - nu3 * nu3));
+                    measured.insert("poisson_ratio".to_string(), nu3);
+                }
+            } else {
+                if let Some(e) = e {
+                    measured.insert("youngs_modulus_pa".to_string(), e);
+                }
+                if let Some(nu) = nu {
+                    measured.insert("poisson_ratio".to_string(), nu);
+                }
             }
         }
         if self.measures.top.is_some() || self.measures.bottom.is_some() {
