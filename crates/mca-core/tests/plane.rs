@@ -349,3 +349,69 @@ fn plane_strain_incubation_matches_the_closed_form() {
         assert!(rel(got, want) < 0.02, "x {x}: {got:e} vs {want:e}");
     }
 }
+
+#[test]
+fn t5_plane_rigid_motion_leaves_only_centrifugal_stress_and_fragments_meet() {
+    for (lat, jit) in PLANE {
+        let spec = specimen(lat, jit, DVec3::new(10.0 * D, 10.0 * D, D), [false; 3]);
+        let mut s = sim(&spec, 0.25, 0.15);
+        let w = DVec3::new(0.0, 0.0, 900.0);
+        let c = s.elements.pos.iter().sum::<DVec3>() / s.elements.len() as f64;
+        for k in 0..s.elements.len() {
+            s.elements.vel[k] = DVec3::new(2.0, -1.0, 0.0) + w.cross(s.elements.pos[k] - c);
+            s.elements.omega[k] = w;
+        }
+        let steps = (0.1 / w.length() / s.dt) as usize;
+        for _ in 0..steps {
+            s.step();
+        }
+        let r = s
+            .elements
+            .pos0
+            .iter()
+            .map(|x| (*x - c).length())
+            .fold(0.0, f64::max);
+        let max = s
+            .elements
+            .stress
+            .iter()
+            .map(|x| x.max_abs())
+            .fold(0.0, f64::max);
+        assert!(
+            max < 2500.0 * w.length_squared() * r * r,
+            "{lat:?}: {max:e} Pa"
+        );
+    }
+    // Two plates cut apart meet, push, and part again in 2D too.
+    let spec = specimen(
+        Lattice::Hexagonal,
+        0.0,
+        DVec3::new(16.0 * D, 8.0 * D, D),
+        [false; 3],
+    );
+    let mut s = sim(&spec, 0.25, 0.15);
+    let right: Vec<bool> = s.elements.pos.iter().map(|p| p.x > 0.0).collect();
+    let keep: Vec<bool> = (0..s.pairs.len())
+        .map(|k| right[s.pairs.i[k] as usize] == right[s.pairs.j[k] as usize])
+        .collect();
+    s.pairs.retain(&keep);
+    for (k, &rt) in right.iter().enumerate() {
+        s.elements.vel[k] = DVec3::new(if rt { -0.5 } else { 0.5 }, 0.0, 0.0);
+        if rt {
+            s.elements.pos[k].x += 0.05 * D;
+        }
+    }
+    s.contact_detection = true;
+    s.refresh();
+    let mut pushed = false;
+    for _ in 0..3000 {
+        s.step();
+        for k in 0..s.pairs.len() {
+            if s.pairs.state[k] == mca_core::state::PairState::Contact {
+                assert!(s.pairs.sigma_i[k] <= 0.0);
+                pushed |= s.pairs.sigma_i[k] < 0.0;
+            }
+        }
+    }
+    assert!(pushed, "the plates never met");
+}
