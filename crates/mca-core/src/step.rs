@@ -181,6 +181,28 @@ impl Workspace {
     }
 }
 
+/// Σ over an element's bonded incidences of its side weight S q⁰/r⁰ times
+/// `value(pair)`: the sums of the volumetric predictor and the mean
+/// corrector, which leave contacts and breaking pairs out (spec F13b/F13c).
+#[inline(always)]
+fn bonded_sum(
+    incs: &[u32],
+    state: &[PairState],
+    w_i: &[f64],
+    w_j: &[f64],
+    value: impl Fn(usize) -> f64,
+) -> f64 {
+    let mut s = 0.0;
+    for &c in incs {
+        let q = (c >> 1) as usize;
+        if state[q] == PairState::Bonded {
+            let w = if c & 1 == 0 { w_i[q] } else { w_j[q] };
+            s += w * value(q);
+        }
+    }
+    s
+}
+
 #[inline(always)]
 fn side_params(
     consts: &[ElasticConstants],
@@ -554,15 +576,8 @@ impl Simulation {
             .with_min_len(MIN_LEN)
             .enumerate()
             .for_each(|(k, dm)| {
-                let mut s = 0.0;
-                for &c in &inc[start[k] as usize..start[k + 1] as usize] {
-                    let q = (c >> 1) as usize;
-                    if state[q] != PairState::Bonded {
-                        continue;
-                    }
-                    let w = if c & 1 == 0 { w_i[q] } else { w_j[q] };
-                    s += w * dr[q];
-                }
+                let incs = &inc[start[k] as usize..start[k + 1] as usize];
+                let s = bonded_sum(incs, state, w_i, w_j, |q| dr[q]);
                 *dm = consts[e.material[k] as usize].k * s / e.volume[k];
             });
     }
@@ -597,16 +612,9 @@ impl Simulation {
             .with_min_len(MIN_LEN)
             .enumerate()
             .for_each(|(k, dm)| {
-                let mut s = 0.0;
-                for &c in &inc[start[k] as usize..start[k + 1] as usize] {
-                    let q = (c >> 1) as usize;
-                    // q_current S = (S q⁰/r⁰) r.
-                    if state[q] != PairState::Bonded {
-                        continue;
-                    }
-                    let w = if c & 1 == 0 { w_i[q] } else { w_j[q] };
-                    s += w * r[q] * trial[q];
-                }
+                // q_current S = (S q⁰/r⁰) r.
+                let incs = &inc[start[k] as usize..start[k + 1] as usize];
+                let s = bonded_sum(incs, state, w_i, w_j, |q| r[q] * trial[q]);
                 // The increment of the bonds' own Love mean: contacts are
                 // left out of both ends (spec F13b/F13c), otherwise an
                 // opening crack would pump tension into the remaining bonds.
