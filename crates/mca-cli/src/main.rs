@@ -40,6 +40,10 @@ enum Command {
         /// Replace the results of an earlier run in the output directory.
         #[arg(long)]
         force: bool,
+        /// Run even with a time-step factor above the stability limit (the
+        /// health check stops the run when it blows up).
+        #[arg(long)]
+        allow_unstable: bool,
     },
     /// Validate a scenario and print what a run of it would be.
     Check {
@@ -88,7 +92,8 @@ fn main() -> ExitCode {
             out,
             threads,
             force,
-        } => run(&scenario, out, threads, force),
+            allow_unstable,
+        } => run(&scenario, out, threads, force, allow_unstable),
         Command::Check { scenario } => check(&scenario),
         Command::Calibrate { data, out, force } => calibrate(&data, out, force),
     };
@@ -166,9 +171,12 @@ fn run(
     out: Option<PathBuf>,
     threads: Option<usize>,
     force: bool,
+    allow_unstable: bool,
 ) -> Result<(), Fail> {
     let threads = threads_or_default(threads)?;
-    let built = load(scenario)?;
+    let options = mca_io::build::Options { allow_unstable };
+    let built =
+        mca_io::build::build_file_with(scenario, options).map_err(|e| bad_input(e.to_string()))?;
     let dir = out.unwrap_or_else(|| default_out(scenario));
     prepare_dir(&dir, force)?;
     mca_io::atomic::write_atomic(
@@ -211,11 +219,6 @@ fn run(
         b.finish_and_clear();
     }
     let sim = &plan.sim;
-    let bad = sim
-        .elements
-        .stress
-        .iter()
-        .position(|s| !s.0.iter().all(|v| v.is_finite()));
     let element_steps = outcome.steps as f64 * sim.elements.len() as f64;
     let mut summary = serde_json::json!({
         "scenario": scenario.display().to_string(),
@@ -237,10 +240,11 @@ fn run(
         summary[k] = serde_json::json!(v);
     }
     write_summary(&dir, &summary).map_err(|e| failed(format!("cannot write summary.json: {e}")))?;
-    if let Some(k) = bad {
+    if let Some(f) = &outcome.fault {
         return Err(failed(format!(
-            "the run became unstable: element {k} has a non-finite stress at step {}; try a smaller run.time_step_factor",
-            sim.steps
+            "{f}; the outputs up to step {} are in {}",
+            f.step,
+            dir.display()
         )));
     }
     eprintln!(

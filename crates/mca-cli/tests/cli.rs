@@ -320,3 +320,42 @@ fn calibrate_refuses_bad_data() {
         assert!(!out.exists(), "{name}: output left behind");
     }
 }
+
+#[test]
+fn a_run_driven_unstable_stops_with_the_diagnostic_and_exit_1() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("u");
+    // Refused without the override.
+    let o = mca(&[
+        "run",
+        "tests/scenarios/unstable.toml",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    let o = mca(&[
+        "run",
+        "tests/scenarios/unstable.toml",
+        "--out",
+        out.to_str().unwrap(),
+        "--allow-unstable",
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.starts_with("error: the run became unstable at step "),
+        "{err}"
+    );
+    assert!(
+        err.contains("element ") && err.contains("try a smaller run.time_step_factor"),
+        "{err}"
+    );
+    // The outputs written so far stay, complete.
+    let s = summary(&out);
+    assert!(s["stop_reason"]
+        .as_str()
+        .unwrap()
+        .contains("became unstable"));
+    let h = std::fs::read_to_string(out.join("history.csv")).unwrap();
+    assert!(h.ends_with('\n') && h.lines().count() > 2);
+}

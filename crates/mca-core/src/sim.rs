@@ -12,6 +12,39 @@ use crate::step::Workspace;
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
+/// What the health check found.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Fault {
+    /// Step at which it was found.
+    pub step: u64,
+    /// Element index.
+    pub element: usize,
+    /// "position", "velocity" or "stress".
+    pub quantity: &'static str,
+    /// Its magnitude (NaN or infinite when not finite).
+    pub value: f64,
+    /// The velocity limit of the check [m/s].
+    pub limit: f64,
+}
+
+impl std::fmt::Display for Fault {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.quantity == "velocity" && self.value.is_finite() {
+            write!(
+                f,
+                "the run became unstable at step {}: element {} has a velocity of {:.3e} m/s, above half the P-wave speed ({:.3e} m/s); try a smaller run.time_step_factor",
+                self.step, self.element, self.value, self.limit
+            )
+        } else {
+            write!(
+                f,
+                "the run became unstable at step {}: element {} has a non-finite {}; try a smaller run.time_step_factor",
+                self.step, self.element, self.quantity
+            )
+        }
+    }
+}
+
 /// Space dimension of the model.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -387,6 +420,41 @@ impl Simulation {
     /// Stage timers of the steps so far.
     pub fn timers(&self) -> &crate::step::StageTimers {
         &self.ws.timers
+    }
+
+    /// A cheap health check of the state: the first element (in index
+    /// order, so the same for any thread count) with a non-finite position,
+    /// velocity or stress, or a velocity above half the fastest P-wave speed,
+    /// which no physical loading of a solid reaches.
+    pub fn fault(&self) -> Option<Fault> {
+        use rayon::prelude::*;
+        let e = &self.elements;
+        let v_max = 0.5
+            * self
+                .materials
+                .iter()
+                .map(|m| m.p_wave_speed())
+                .fold(0.0, f64::max);
+        let bad = (0..e.len()).into_par_iter().position_first(|k| {
+            !e.pos[k].is_finite()
+                || !e.vel[k].is_finite()
+                || !e.stress[k].0.iter().all(|s| s.is_finite())
+                || e.vel[k].length() > v_max
+        })?;
+        let (quantity, value) = if !e.pos[bad].is_finite() {
+            ("position", e.pos[bad].length())
+        } else if !e.stress[bad].0.iter().all(|s| s.is_finite()) {
+            ("stress", f64::NAN)
+        } else {
+            ("velocity", e.vel[bad].length())
+        };
+        Some(Fault {
+            step: self.steps,
+            element: bad,
+            quantity,
+            value,
+            limit: v_max,
+        })
     }
 
     /// Must be called after the pair or element arrays are changed from

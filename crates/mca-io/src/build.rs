@@ -92,8 +92,21 @@ fn vector(c: &mut Checker, v: &Spanned<Vec<Quantity>>, key: &str, dim: Dim) -> O
     ok.then_some(out)
 }
 
+/// Choices that relax validation.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Options {
+    /// Accept a time-step factor above the stability limit (for tests of
+    /// the health check; the run will blow up).
+    pub allow_unstable: bool,
+}
+
 /// Read, validate and build a scenario. `file` names it in messages.
 pub fn build(text: &str, file: &str) -> Result<Built, ScenarioError> {
+    build_with(text, file, Options::default())
+}
+
+/// [`build`] with options.
+pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, ScenarioError> {
     let mut sf = parse(text, file)?;
     let mut c = Checker::new(text);
 
@@ -486,7 +499,7 @@ pub fn build(text: &str, file: &str) -> Result<Built, ScenarioError> {
         kinetics,
     };
     let limit = stability_limit(&material, dimension);
-    if kappa > limit {
+    if kappa > limit && !options.allow_unstable {
         let q = run.time_step_factor.as_ref().unwrap();
         c.bad_value(
             q.span(),
@@ -572,9 +585,7 @@ pub fn build(text: &str, file: &str) -> Result<Built, ScenarioError> {
         Ok(sim) => sim,
         Err(SimError::Unstable { .. }) | Err(_) => return Err(c.finish(file).unwrap_err()),
     };
-    if kappa <= limit {
-        sim.dt = kappa * d / material.p_wave_speed();
-    }
+    sim.dt = kappa * d / material.p_wave_speed();
     sim.damping = damping;
 
     // Boundaries.
@@ -1229,6 +1240,11 @@ fn normalize_vector(v: &mut VectorSection, dim: Dim) {
 
 /// Read a scenario file from disk and build it.
 pub fn build_file(path: &std::path::Path) -> Result<Built, ScenarioError> {
+    build_file_with(path, Options::default())
+}
+
+/// [`build_file`] with options.
+pub fn build_file_with(path: &std::path::Path, options: Options) -> Result<Built, ScenarioError> {
     let name = path.display().to_string();
     let bytes = std::fs::read(path).map_err(|e| ScenarioError {
         file: name.clone(),
@@ -1248,7 +1264,7 @@ pub fn build_file(path: &std::path::Path) -> Result<Built, ScenarioError> {
             message: "is not UTF-8 text (is it a TOML scenario file?)".into(),
         }],
     })?;
-    build(&text, &name)
+    build_with(&text, &name, options)
 }
 
 /// Keep the ScenarioFile type reachable for tools that edit scenarios.

@@ -110,6 +110,8 @@ pub struct Outcome {
     pub measured: BTreeMap<String, f64>,
     /// Why the run stopped.
     pub stop_reason: String,
+    /// The health check's finding, if the run stopped unstable.
+    pub fault: Option<mca_core::sim::Fault>,
 }
 
 impl Plan {
@@ -176,6 +178,7 @@ impl Plan {
         let mut stop_reason = "end of run".to_string();
         let mut peak: Option<(f64, f64)> = None;
         let (mut tensile, mut shear) = (0u64, 0u64);
+        let mut fault = None;
         loop {
             let step = self.sim.steps;
             let last = step >= self.n_steps;
@@ -205,6 +208,13 @@ impl Plan {
                 break;
             }
             self.sim.step();
+            {
+                if let Some(f) = self.sim.fault() {
+                    stop_reason = f.to_string();
+                    fault = Some(f);
+                    break;
+                }
+            }
             if !self.sim.events.is_empty() {
                 let events = std::mem::take(&mut self.sim.events);
                 for ev in &events {
@@ -279,6 +289,7 @@ impl Plan {
             wall_time: start.elapsed().as_secs_f64(),
             measured,
             stop_reason,
+            fault,
         })
     }
 }
