@@ -174,7 +174,10 @@ fn run(
     allow_unstable: bool,
 ) -> Result<(), Fail> {
     let threads = threads_or_default(threads)?;
-    let options = mca_io::build::Options { allow_unstable };
+    let options = mca_io::build::Options {
+        allow_unstable,
+        ..Default::default()
+    };
     let built =
         mca_io::build::build_file_with(scenario, options).map_err(|e| bad_input(e.to_string()))?;
     let dir = out.unwrap_or_else(|| default_out(scenario));

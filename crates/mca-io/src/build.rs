@@ -98,6 +98,8 @@ pub struct Options {
     /// Accept a time-step factor above the stability limit (for tests of
     /// the health check; the run will blow up).
     pub allow_unstable: bool,
+    /// A lower cap on the number of elements than [`MAX_ELEMENTS`].
+    pub max_elements: Option<f64>,
 }
 
 /// Read, validate and build a scenario. `file` names it in messages.
@@ -372,12 +374,13 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
     if let (Some(shape), Some(d)) = (&shape, d) {
         let e = shape.extent();
         let count = e.x * e.y * e.z / lattice.nominal_volume(d, e.z);
-        if count > MAX_ELEMENTS {
+        let max = options.max_elements.unwrap_or(MAX_ELEMENTS);
+        if count > max {
             c.bad_value(
                 s.element_size.span(),
                 "specimen.element_size",
                 s.element_size.get_ref().to_string(),
-                format!("gives about {count:.2e} elements; at most {MAX_ELEMENTS:.0e} are allowed"),
+                format!("gives about {count:.2e} elements; at most {max:.0e} are allowed"),
             );
         }
     }
