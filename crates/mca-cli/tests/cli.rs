@@ -299,6 +299,17 @@ fn plane_strain_compression_example_recovers_e_and_nu() {
     let nu = s["poisson_ratio"].as_f64().unwrap();
     assert!((e / 30e9 - 1.0).abs() < 0.03, "E = {e:e}");
     assert!((nu - 0.2).abs() < 0.01, "ν = {nu}");
+    // The same compression in 3D agrees within 3% (plane strain corrected).
+    let out3 = tmp.path().join("c3");
+    let o = mca(&[
+        "run",
+        "tests/scenarios/compression-3d-sc.toml",
+        "--out",
+        out3.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let e3 = summary(&out3)["youngs_modulus_pa"].as_f64().unwrap();
+    assert!((e / e3 - 1.0).abs() < 0.03, "2D E {e:e} vs 3D E {e3:e}");
     // The frames of a 2D run lie in the plane z = 0.
     let pvd = std::fs::read_to_string(out.join("frames.pvd")).unwrap();
     assert!(pvd.contains("elements_000000.vtu"));
