@@ -177,16 +177,7 @@ fn t6_energy_is_conserved_without_damping() {
                 e.push(s.kinetic_energy() + s.elastic_energy());
             }
         }
-        // Drift: slope of a least-squares line over the run.
-        let n = t.len() as f64;
-        let (mt, me) = (t.iter().sum::<f64>() / n, e.iter().sum::<f64>() / n);
-        let slope = t
-            .iter()
-            .zip(&e)
-            .map(|(a, b)| (a - mt) * (b - me))
-            .sum::<f64>()
-            / t.iter().map(|a| (a - mt).powi(2)).sum::<f64>();
-        let drift = slope * (t.last().unwrap() - t[0]) / e0;
+        let drift = energy_drift(&t, &e, e0);
         assert!(
             drift.abs() < 1e-3,
             "{lat:?} jitter {jit}: energy drift {drift:e} over 1e4 steps"

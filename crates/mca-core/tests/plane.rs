@@ -196,15 +196,7 @@ fn t4_plane_p_wave_and_t6_energy() {
                 e.push(s.kinetic_energy() + s.elastic_energy());
             }
         }
-        let n = t.len() as f64;
-        let (mt, me) = (t.iter().sum::<f64>() / n, e.iter().sum::<f64>() / n);
-        let slope = t
-            .iter()
-            .zip(&e)
-            .map(|(a, b)| (a - mt) * (b - me))
-            .sum::<f64>()
-            / t.iter().map(|a| (a - mt).powi(2)).sum::<f64>();
-        let drift = slope * (t[t.len() - 1] - t[0]) / e0;
+        let drift = energy_drift(&t, &e, e0);
         assert!(drift.abs() < 1e-3, "{lat:?} jitter {jit}: drift {drift:e}");
         assert!(
             s.elements.vel.iter().all(|v| v.z == 0.0)

@@ -114,27 +114,7 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
 
     // Material.
     let m = sf.material.get_ref().clone();
-    let density = c.bounded(
-        &m.density,
-        "material.density",
-        Dim::Density,
-        |v| v > 0.0,
-        "must be positive",
-    );
-    let young = c.bounded(
-        &m.youngs_modulus,
-        "material.youngs_modulus",
-        Dim::Pressure,
-        |v| v > 0.0,
-        "must be positive",
-    );
-    let nu = c.bounded(
-        &m.poisson_ratio,
-        "material.poisson_ratio",
-        Dim::Dimensionless,
-        |v| v > -1.0 && v < 0.5,
-        "must be greater than -1 and less than 0.5",
-    );
+    let (density, young, nu) = c.elastic(&m.density, &m.youngs_modulus, &m.poisson_ratio);
 
     let friction = c.optional(
         &m.friction,

@@ -80,21 +80,7 @@ pub fn read(text: &str, file: &str) -> Result<Data, ScenarioError> {
     let m = df.material.get_ref();
     let pos = |v: f64| v > 0.0;
     let p = "must be positive";
-    let density = c.bounded(&m.density, "material.density", Dim::Density, pos, p);
-    let young = c.bounded(
-        &m.youngs_modulus,
-        "material.youngs_modulus",
-        Dim::Pressure,
-        pos,
-        p,
-    );
-    let nu = c.bounded(
-        &m.poisson_ratio,
-        "material.poisson_ratio",
-        Dim::Dimensionless,
-        |v| v > -1.0 && v < 0.5,
-        "must be greater than -1 and less than 0.5",
-    );
+    let (density, young, nu) = c.elastic(&m.density, &m.youngs_modulus, &m.poisson_ratio);
     let sc = c.bounded(
         &m.compressive_strength,
         "material.compressive_strength",

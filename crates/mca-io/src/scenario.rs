@@ -624,6 +624,40 @@ impl<'a> Checker<'a> {
         }
     }
 
+    /// The density, Young's modulus and Poisson's ratio of a `[material]`
+    /// section, each checked for its physical range.
+    pub fn elastic(
+        &mut self,
+        density: &Q,
+        young: &Q,
+        nu: &Q,
+    ) -> (Option<f64>, Option<f64>, Option<f64>) {
+        let positive = |v: f64| v > 0.0;
+        (
+            self.bounded(
+                density,
+                "material.density",
+                Dim::Density,
+                positive,
+                "must be positive",
+            ),
+            self.bounded(
+                young,
+                "material.youngs_modulus",
+                Dim::Pressure,
+                positive,
+                "must be positive",
+            ),
+            self.bounded(
+                nu,
+                "material.poisson_ratio",
+                Dim::Dimensionless,
+                |v| v > -1.0 && v < 0.5,
+                "must be greater than -1 and less than 0.5",
+            ),
+        )
+    }
+
     /// Finish: an error if any problem was recorded.
     pub fn finish(mut self, file: &str) -> Result<(), ScenarioError> {
         if self.problems.is_empty() {

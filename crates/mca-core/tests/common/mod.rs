@@ -87,6 +87,20 @@ pub fn relax(sim: &mut Simulation, steps: usize) {
     }
 }
 
+/// Energy drift over a run: the slope of a least-squares line of `e`
+/// against `t`, times the run's length, over the initial energy `e0`.
+pub fn energy_drift(t: &[f64], e: &[f64], e0: f64) -> f64 {
+    let n = t.len() as f64;
+    let (mt, me) = (t.iter().sum::<f64>() / n, e.iter().sum::<f64>() / n);
+    let slope = t
+        .iter()
+        .zip(e)
+        .map(|(a, b)| (a - mt) * (b - me))
+        .sum::<f64>()
+        / t.iter().map(|a| (a - mt).powi(2)).sum::<f64>();
+    slope * (t[t.len() - 1] - t[0]) / e0
+}
+
 pub fn rel(a: f64, b: f64) -> f64 {
     (a - b).abs() / b.abs()
 }
