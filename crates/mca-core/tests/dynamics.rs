@@ -5,21 +5,9 @@
 mod common;
 use common::*;
 use glam::DVec3;
-use mca_core::loading::{Driver, Group, Selection};
-use mca_core::{Axis, Lattice, Simulation};
+use mca_core::{Lattice, Simulation};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-
-/// Time at which `series` first crosses `level`, interpolated within a step.
-fn crossing(times: &[f64], series: &[f64], level: f64) -> f64 {
-    for k in 1..series.len() {
-        if series[k - 1] < level && series[k] >= level {
-            let f = (level - series[k - 1]) / (series[k] - series[k - 1]);
-            return times[k - 1] + f * (times[k] - times[k - 1]);
-        }
-    }
-    panic!("level {level} never reached");
-}
 
 /// A pulse in a laterally periodic (constrained) bar: the half-amplitude
 /// point of a ramped velocity front, timed at two stations.
@@ -32,47 +20,7 @@ fn constrained_bar_speed(lattice: Lattice, jitter: f64, nu: f64) -> f64 {
         [false, true, true],
     );
     let mut s = sim(&spec, nu, 0.15);
-    let c_p = material(nu).p_wave_speed();
-    let v0 = 0.1;
-    let left = Selection::Layer {
-        axis: Axis::X,
-        max: false,
-        depth: 0.2 * D,
-    }
-    .select(&s.elements.pos);
-    let g = s.add_group(Group {
-        name: "left".into(),
-        members: left,
-    });
-    s.drivers.push(Driver {
-        group: g,
-        velocity: [Some(v0), None, None],
-        ramp: 20.0 * D / c_p,
-        release: None,
-        fix_rotation: false,
-    });
-    let stations = [-0.25 * len, 0.25 * len];
-    let slabs: Vec<Vec<usize>> = stations
-        .iter()
-        .map(|x0| {
-            (0..s.elements.len())
-                .filter(|&k| (s.elements.pos0[k].x - x0).abs() < 1.5 * D)
-                .collect()
-        })
-        .collect();
-    let mut times = Vec::new();
-    let mut v = [Vec::new(), Vec::new()];
-    let t_end = (0.5 * len + 0.3 * len) / c_p + 20.0 * D / c_p;
-    while s.time < t_end {
-        s.step();
-        times.push(s.time);
-        for (a, slab) in slabs.iter().enumerate() {
-            v[a].push(slab.iter().map(|&k| s.elements.vel[k].x).sum::<f64>() / slab.len() as f64);
-        }
-    }
-    let t0 = crossing(&times, &v[0], 0.5 * v0);
-    let t1 = crossing(&times, &v[1], 0.5 * v0);
-    (stations[1] - stations[0]) / (t1 - t0)
+    pulse_speed(&mut s, len, material(nu).p_wave_speed())
 }
 
 #[test]

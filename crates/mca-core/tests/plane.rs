@@ -137,47 +137,7 @@ fn t4_plane_p_wave_and_t6_energy() {
         let spec = specimen(lat, jit, DVec3::new(len, 4.0 * D, D), [false, true, false]);
         let mut s = sim(&spec, nu, 0.15);
         let c_p = material(nu).p_wave_speed();
-        let left = mca_core::loading::Selection::Layer {
-            axis: mca_core::Axis::X,
-            max: false,
-            depth: 0.2 * D,
-        }
-        .select(&s.elements.pos);
-        let g = s.add_group(mca_core::loading::Group {
-            name: "left".into(),
-            members: left,
-        });
-        s.drivers.push(mca_core::loading::Driver {
-            group: g,
-            velocity: [Some(0.1), None, None],
-            ramp: 20.0 * D / c_p,
-            release: None,
-            fix_rotation: false,
-        });
-        let xs = [-0.25 * len, 0.25 * len];
-        let slabs: Vec<Vec<usize>> = xs
-            .iter()
-            .map(|x0| {
-                (0..s.elements.len())
-                    .filter(|&k| (s.elements.pos0[k].x - x0).abs() < 1.5 * D)
-                    .collect()
-            })
-            .collect();
-        let mut t_arr = [None, None];
-        let mut prev = [0.0; 2];
-        while s.time < 0.9 * len / c_p + 20.0 * D / c_p {
-            let t0 = s.time;
-            s.step();
-            for a in 0..2 {
-                let v = slabs[a].iter().map(|&k| s.elements.vel[k].x).sum::<f64>()
-                    / slabs[a].len() as f64;
-                if t_arr[a].is_none() && v >= 0.05 {
-                    t_arr[a] = Some(t0 + (0.05 - prev[a]) / (v - prev[a]) * (s.time - t0));
-                }
-                prev[a] = v;
-            }
-        }
-        let c = (xs[1] - xs[0]) / (t_arr[1].unwrap() - t_arr[0].unwrap());
+        let c = pulse_speed(&mut s, len, c_p);
         assert!(rel(c, c_p) < 0.02, "{lat:?} jitter {jit}: {c} vs {c_p}");
         // Energy of a free, excited plate.
         let spec = specimen(lat, jit, DVec3::new(12.0 * D, 12.0 * D, D), [false; 3]);

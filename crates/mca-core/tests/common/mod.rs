@@ -87,6 +87,64 @@ pub fn relax(sim: &mut Simulation, steps: usize) {
     }
 }
 
+/// Time at which `series` first crosses `level`, interpolated within a step.
+pub fn crossing(times: &[f64], series: &[f64], level: f64) -> f64 {
+    for k in 1..series.len() {
+        if series[k - 1] < level && series[k] >= level {
+            let f = (level - series[k - 1]) / (series[k] - series[k - 1]);
+            return times[k - 1] + f * (times[k] - times[k - 1]);
+        }
+    }
+    panic!("level {level} never reached");
+}
+
+/// Speed of a ramped velocity front along x in a bar of length `len`
+/// centred on the origin (3D or 2D): the left end is driven at 0.1 m/s,
+/// ramped over 20 d / c_p, and the half-amplitude point of the slab-average
+/// velocity is timed at x = ∓len/4.
+pub fn pulse_speed(s: &mut Simulation, len: f64, c_p: f64) -> f64 {
+    use mca_core::loading::{Driver, Group, Selection};
+    let v0 = 0.1;
+    let left = Selection::Layer {
+        axis: mca_core::Axis::X,
+        max: false,
+        depth: 0.2 * D,
+    }
+    .select(&s.elements.pos);
+    let g = s.add_group(Group {
+        name: "left".into(),
+        members: left,
+    });
+    s.drivers.push(Driver {
+        group: g,
+        velocity: [Some(v0), None, None],
+        ramp: 20.0 * D / c_p,
+        release: None,
+        fix_rotation: false,
+    });
+    let stations = [-0.25 * len, 0.25 * len];
+    let slabs: Vec<Vec<usize>> = stations
+        .iter()
+        .map(|x0| {
+            (0..s.elements.len())
+                .filter(|&k| (s.elements.pos0[k].x - x0).abs() < 1.5 * D)
+                .collect()
+        })
+        .collect();
+    let mut times = Vec::new();
+    let mut v = [Vec::new(), Vec::new()];
+    while s.time < 0.8 * len / c_p + 20.0 * D / c_p {
+        s.step();
+        times.push(s.time);
+        for (a, slab) in slabs.iter().enumerate() {
+            v[a].push(slab.iter().map(|&k| s.elements.vel[k].x).sum::<f64>() / slab.len() as f64);
+        }
+    }
+    let t0 = crossing(&times, &v[0], 0.5 * v0);
+    let t1 = crossing(&times, &v[1], 0.5 * v0);
+    (stations[1] - stations[0]) / (t1 - t0)
+}
+
 /// Energy drift over a run: the slope of a least-squares line of `e`
 /// against `t`, times the run's length, over the initial energy `e0`.
 pub fn energy_drift(t: &[f64], e: &[f64], e0: f64) -> f64 {
