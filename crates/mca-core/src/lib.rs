@@ -9,6 +9,7 @@
 //! `docs/model.md` of the repository.
 
 pub mod fracture;
+pub mod fragments;
 pub mod geometry;
 pub mod kinetics;
 pub mod material;

@@ -111,6 +111,29 @@ impl Driver {
 /// The periodic cell: its box and the homogeneous velocity gradient imposed
 /// on it. Along non-periodic axes the box only serves the images of
 /// bonds, which do not exist there.
+/// A pressure on part of the surface, applied as dead-load tractions: element
+/// k of `members` gets the force −p(t) A_k, with A_k its exposed area vector
+/// (outward, see `Simulation::surface_area_vectors`) and p ramped in like a
+/// driver. Used for the confining pressure of triaxial tests.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SurfaceLoad {
+    /// Loaded elements.
+    pub members: Vec<u32>,
+    /// Their exposed area vectors [m²].
+    pub area: Vec<DVec3>,
+    /// Pressure once ramped in [Pa] (compression positive).
+    pub pressure: f64,
+    /// Ramp time [s] (the sine ramp of [`ramp_factor`]).
+    pub ramp: f64,
+}
+
+impl SurfaceLoad {
+    /// Pressure at time `t` [Pa].
+    pub fn pressure_at(&self, t: f64) -> f64 {
+        self.pressure * ramp_factor(t, self.ramp)
+    }
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Cell {
     /// Periodic axes.

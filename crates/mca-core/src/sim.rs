@@ -102,6 +102,9 @@ pub struct Simulation {
     pub groups: Vec<Group>,
     /// Velocity drivers acting on groups.
     pub drivers: Vec<Driver>,
+    /// Pressures on parts of the surface.
+    #[serde(default)]
+    pub loads: Vec<crate::loading::SurfaceLoad>,
     /// Current time [s].
     pub time: f64,
     /// Steps completed.
@@ -239,6 +242,7 @@ impl Simulation {
             cell: Cell::new(specimen.cell, specimen.spec.periodic),
             groups: Vec::new(),
             drivers: Vec::new(),
+            loads: Vec::new(),
             time: 0.0,
             steps: 0,
             dt,
@@ -402,6 +406,25 @@ impl Simulation {
             .members
             .iter()
             .fold(DVec3::ZERO, |acc, &k| acc + self.elements.force[k as usize])
+    }
+
+    /// Exposed area vector of every element, A_i = −Σ_j S_ij n_ij over its
+    /// bonded pairs, in the current configuration (call it before the run)
+    /// [m²]. Closure (F3) makes it zero in
+    /// the interior; on the surface it is the outward area of the missing
+    /// neighbours' faces, and Σ_i A_i = 0 exactly.
+    pub fn surface_area_vectors(&self) -> Vec<DVec3> {
+        let p = &self.pairs;
+        let mut a = vec![DVec3::ZERO; self.elements.len()];
+        for k in 0..p.len() {
+            if p.state[k] != crate::state::PairState::Bonded {
+                continue;
+            }
+            let sn = p.area[k] * p.rvec[k].normalize();
+            a[p.i[k] as usize] -= sn;
+            a[p.j[k] as usize] += sn;
+        }
+        a
     }
 
     /// Mean position of group `g` [m].

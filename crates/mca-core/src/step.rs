@@ -286,6 +286,9 @@ impl Simulation {
             }
         }
         self.ws.timers.add(6, &mut clock);
+        if !self.loads.is_empty() {
+            self.apply_loads(t_half, self.time + dt);
+        }
         self.external_work(t_half);
         self.time += dt;
         self.steps += 1;
@@ -337,6 +340,23 @@ impl Simulation {
                 }
             }
         }
+    }
+
+    /// Add the surface pressures at `t_end` to the forces, and book their
+    /// work over the step, −p(t_half) A·v_half Δt (midpoint rule; the
+    /// velocities are still those of the half step).
+    fn apply_loads(&mut self, t_half: f64, t_end: f64) {
+        let e = &mut self.elements;
+        let mut work = 0.0;
+        for l in &self.loads {
+            let (p_half, p_end) = (l.pressure_at(t_half), l.pressure_at(t_end));
+            for (&k, a) in l.members.iter().zip(&l.area) {
+                let k = k as usize;
+                work -= p_half * a.dot(e.vel[k]) * self.dt;
+                e.force[k] -= p_end * *a;
+            }
+        }
+        self.energy.external += work;
     }
 
     /// Work of the drivers over the step: the trapezoid rule on the reaction
