@@ -3,8 +3,7 @@
 
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
-use mca_io::build::{build_file, Built};
-use mca_io::output::{write_summary, RunWriter, OUTPUT_NAMES};
+use mca_io::output::OUTPUT_NAMES;
 use mca_io::units::{format_quantity, Dim};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -44,11 +43,44 @@ enum Command {
         /// health check stops the run when it blows up).
         #[arg(long)]
         allow_unstable: bool,
+        /// Elements across the specimen's width (sets the element size;
+        /// fewer run faster, more resolve the fracture better).
+        #[arg(long)]
+        resolution: Option<f64>,
     },
     /// Validate a scenario and print what a run of it would be.
     Check {
         /// Scenario file (TOML).
         scenario: PathBuf,
+        /// Also say how these rates of a `[test]` would run (comma-separated,
+        /// 1/s) [default: the scenario's test.rates].
+        #[arg(long)]
+        rates: Option<String>,
+        /// Elements across the specimen's width.
+        #[arg(long)]
+        resolution: Option<f64>,
+    },
+    /// Run a scenario's `[test]` at several strain rates and write the
+    /// strength–rate (DIF) curve.
+    Sweep {
+        /// Scenario file (TOML) with a `[test]`.
+        scenario: PathBuf,
+        /// Strain rates, comma-separated, in 1/s [default: the scenario's
+        /// test.rates].
+        #[arg(long)]
+        rates: Option<String>,
+        /// Output directory [default: out/<scenario name>].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Runs at once [default: one per core, at most one per rate].
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Elements across the specimen's width.
+        #[arg(long)]
+        resolution: Option<f64>,
+        /// Replace the results of an earlier sweep in the output directory.
+        #[arg(long)]
+        force: bool,
     },
     /// Estimate the kinetic times from standard test data (see the README
     /// for the data file) and write a material block for a scenario.
@@ -93,8 +125,21 @@ fn main() -> ExitCode {
             threads,
             force,
             allow_unstable,
-        } => run(&scenario, out, threads, force, allow_unstable),
-        Command::Check { scenario } => check(&scenario),
+            resolution,
+        } => run(&scenario, out, threads, force, allow_unstable, resolution),
+        Command::Check {
+            scenario,
+            rates,
+            resolution,
+        } => check(&scenario, rates, resolution),
+        Command::Sweep {
+            scenario,
+            rates,
+            out,
+            jobs,
+            resolution,
+            force,
+        } => sweep(&scenario, rates, out, jobs, resolution, force),
         Command::Calibrate { data, out, force } => calibrate(&data, out, force),
     };
     match result {
@@ -106,10 +151,6 @@ fn main() -> ExitCode {
             ExitCode::from(f.code)
         }
     }
-}
-
-fn load(path: &Path) -> Result<Built, Fail> {
-    build_file(path).map_err(|e| bad_input(e.to_string()))
 }
 
 fn threads_or_default(threads: Option<usize>) -> Result<usize, Fail> {
@@ -172,34 +213,25 @@ fn run(
     threads: Option<usize>,
     force: bool,
     allow_unstable: bool,
+    resolution: Option<f64>,
 ) -> Result<(), Fail> {
     let threads = threads_or_default(threads)?;
+    let resolution = check_resolution(resolution)?;
     let options = mca_io::build::Options {
         allow_unstable,
+        resolution,
         ..Default::default()
     };
     let built =
         mca_io::build::build_file_with(scenario, options).map_err(|e| bad_input(e.to_string()))?;
     let dir = out.unwrap_or_else(|| default_out(scenario));
     prepare_dir(&dir, force)?;
-    mca_io::atomic::write_atomic(
-        &dir.join("scenario.resolved.toml"),
-        built.resolved.as_bytes(),
-    )
-    .map_err(|e| failed(format!("cannot write the resolved scenario: {e}")))?;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .map_err(|e| failed(format!("cannot start {threads} threads: {e}")))?;
-    let mut plan = built.plan;
-    let fracture = plan.sim.materials.iter().any(|m| m.fracture.is_some());
-    let n_steps = plan.n_steps;
-    let mut writer = RunWriter::new(
-        &dir,
-        plan.pair_frames,
-        plan.sim.cell.periodic.iter().any(|p| *p),
-    )
-    .map_err(|e| failed(format!("cannot write to {}: {e}", dir.display())))?;
+    if let Some(t) = &built.test {
+        for n in &t.notes {
+            eprintln!("note: {n}");
+        }
+    }
+    let n_steps = built.plan.n_steps;
     let bar = if std::io::stderr().is_terminal() {
         let b = ProgressBar::new(n_steps);
         b.set_style(
@@ -208,60 +240,119 @@ fn run(
             )
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
         );
-        let b2 = b.clone();
-        writer.on_progress = Some(Box::new(move |s, _| b2.set_position(s)));
         Some(b)
     } else {
         None
     };
-    let outcome = pool
-        .install(|| plan.run(&mut writer))
-        .and_then(|o| writer.finish(fracture).map(|_| o))
-        .map_err(|e| failed(format!("writing outputs in {} failed: {e}", dir.display())))?;
+    let progress: Option<Box<dyn FnMut(u64, u64) + Send>> = bar.clone().map(|b| {
+        let f: Box<dyn FnMut(u64, u64) + Send> = Box::new(move |s, _| b.set_position(s));
+        f
+    });
+    let result = mca_io::job::execute(
+        built,
+        &scenario.display().to_string(),
+        &dir,
+        threads,
+        progress,
+    );
     if let Some(b) = bar {
         b.finish_and_clear();
     }
-    let sim = &plan.sim;
-    let element_steps = outcome.steps as f64 * sim.elements.len() as f64;
-    let mut summary = serde_json::json!({
-        "scenario": scenario.display().to_string(),
-        "n_elements": sim.elements.len(),
-        "n_pairs": sim.pairs.len(),
-        "n_steps": outcome.steps,
-        "time_step_s": sim.dt,
-        "simulated_time_s": sim.time,
-        "wall_time_s": outcome.wall_time,
-        "element_steps_per_s": element_steps / outcome.wall_time.max(1e-9),
-        "threads": threads,
-        "stop_reason": outcome.stop_reason,
-        "p_wave_speed_m_per_s": built.p_wave_speed,
-        "bar_wave_speed_m_per_s": built.material.bar_wave_speed(),
-        "input_youngs_modulus_pa": built.material.youngs_modulus,
-        "input_poisson_ratio": built.material.poisson_ratio,
-    });
-    for (k, v) in &outcome.measured {
-        summary[k] = serde_json::json!(v);
-    }
-    write_summary(&dir, &summary).map_err(|e| failed(format!("cannot write summary.json: {e}")))?;
-    if let Some(f) = &outcome.fault {
-        return Err(failed(format!(
-            "{f}; the outputs up to step {} are in {}",
-            f.step,
-            dir.display()
-        )));
-    }
+    let r = result.map_err(|e| failed(e.to_string()))?;
+    let wall = r.outcome.wall_time.max(1e-9);
+    let element_steps = r.outcome.steps as f64 * r.elements as f64;
     eprintln!(
-        "done: {} steps of {} elements in {:.1} s ({:.2e} element-steps/s); results in {}",
-        outcome.steps,
-        sim.elements.len(),
-        outcome.wall_time,
-        element_steps / outcome.wall_time.max(1e-9),
+        "done: {} steps of {} elements in {:.1} s ({:.2e} element-steps/s); {}; results in {}",
+        r.outcome.steps,
+        r.elements,
+        r.outcome.wall_time,
+        element_steps / wall,
+        r.outcome.stop_reason,
         dir.display()
     );
-    for (k, v) in &outcome.measured {
+    for (k, v) in &r.outcome.measured {
         eprintln!("  {k} = {v:.6e}");
     }
     Ok(())
+}
+
+fn check_resolution(resolution: Option<f64>) -> Result<Option<f64>, Fail> {
+    match resolution {
+        Some(r) if !(r >= 2.0 && r.is_finite()) => Err(bad_input(format!(
+            "--resolution {r}: must be at least 2 elements across the specimen"
+        ))),
+        r => Ok(r),
+    }
+}
+
+/// Parse `--rates`: comma-separated positive strain rates in 1/s (a unit
+/// such as "1/ms" may follow a number).
+fn parse_rates(text: &str) -> Result<Vec<f64>, Fail> {
+    let parts: Vec<&str> = text
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .collect();
+    if parts.is_empty() {
+        return Err(bad_input(format!(
+            "--rates \"{text}\": must list at least one strain rate, e.g. --rates 1e-3,1,1000"
+        )));
+    }
+    let mut out = Vec::new();
+    for p in parts {
+        let v = match p.parse::<f64>() {
+            Ok(v) => v,
+            Err(_) => mca_io::units::parse_quantity(p, Dim::Rate)
+                .map_err(|e| bad_input(format!("--rates: {e}")))?,
+        };
+        if !(v > 0.0 && v.is_finite()) {
+            return Err(bad_input(format!(
+                "--rates: \"{p}\" is not positive: every rate must be a positive strain rate in 1/s"
+            )));
+        }
+        out.push(v);
+    }
+    Ok(out)
+}
+
+/// What `mca check` and `mca sweep` say of one rate.
+fn describe_rate(t: &mca_io::protocol::TestSetup, rate: f64) -> Vec<String> {
+    use mca_lab::protocol::{plan_rate, MIN_EQUILIBRIUM_TRANSITS};
+    let p = &t.params;
+    let plan = plan_rate(
+        rate,
+        t.strain_estimate,
+        t.transit_time,
+        p.min_transits,
+        p.time_scaling,
+    );
+    let q = |v: f64| format_quantity(v, Dim::Rate);
+    let mut lines = Vec::new();
+    if plan.scaled() {
+        lines.push(format!(
+            "rate {}: scaled, simulated at {} with the kinetic times ×{:.3e} (directly it would take {:.0} wave transits, more than the {:.0} that make it quasi-static)",
+            q(rate),
+            q(plan.simulated),
+            plan.time_scale,
+            t.strain_estimate / rate / t.transit_time,
+            p.min_transits
+        ));
+    } else {
+        lines.push(format!(
+            "rate {}: simulated directly ({:.1} wave transits to the estimated failure strain)",
+            q(rate),
+            plan.transits
+        ));
+    }
+    if plan.transits < MIN_EQUILIBRIUM_TRANSITS {
+        lines.push(format!(
+            "warning: at {} the specimen fails after about {:.1} wave transits (fewer than {:.0}): it cannot reach stress equilibrium, so its strength reflects its inertia",
+            q(rate),
+            plan.transits,
+            MIN_EQUILIBRIUM_TRANSITS
+        ));
+    }
+    lines
 }
 
 fn calibrate(path: &Path, out: Option<PathBuf>, force: bool) -> Result<(), Fail> {
@@ -412,8 +503,16 @@ fn mode_name(m: mca_lab::calibrate::Mode) -> &'static str {
     }
 }
 
-fn check(scenario: &Path) -> Result<(), Fail> {
-    let built = load(scenario)?;
+fn check(scenario: &Path, rates: Option<String>, resolution: Option<f64>) -> Result<(), Fail> {
+    let resolution = check_resolution(resolution)?;
+    let rates = rates.map(|r| parse_rates(&r)).transpose()?;
+    let options = mca_io::build::Options {
+        resolution,
+        strain_rate: rates.as_ref().map(|r| r[0]),
+        ..Default::default()
+    };
+    let built =
+        mca_io::build::build_file_with(scenario, options).map_err(|e| bad_input(e.to_string()))?;
     let p = &built.plan;
     let sim = &p.sim;
     let n = sim.elements.len() as f64;
@@ -463,6 +562,433 @@ fn check(scenario: &Path) -> Result<(), Fail> {
             if driven { ", driven" } else { "" }
         );
     }
+    if let Some(t) = &built.test {
+        let pr = &t.params;
+        println!(
+            "test: {} ({} platens), estimated failure strain {:.2e}, one wave transit {}",
+            pr.kind.name(),
+            if pr.bonded { "bonded" } else { "free-slip" },
+            t.strain_estimate,
+            format_quantity(t.transit_time, Dim::Time)
+        );
+        println!(
+            "quasi-static rate: {} (loading spans {:.0} wave transits); slower rates {}",
+            format_quantity(
+                mca_lab::protocol::quasi_static_rate(
+                    t.strain_estimate,
+                    t.transit_time,
+                    pr.min_transits
+                ),
+                Dim::Rate
+            ),
+            pr.min_transits,
+            if pr.time_scaling {
+                "run at it with scaled kinetic times"
+            } else {
+                "run directly (time_scaling = false)"
+            }
+        );
+        println!(
+            "ramp {}, stop at {:.0}% post-peak drop or strain {:.3e}",
+            format_quantity(t.ramp, Dim::Time),
+            100.0 * pr.stop_drop,
+            t.max_strain
+        );
+        let list = rates.clone().unwrap_or_else(|| {
+            if pr.rates.is_empty() {
+                vec![t.rate.requested]
+            } else {
+                pr.rates.clone()
+            }
+        });
+        for r in list {
+            for line in describe_rate(t, r) {
+                println!("{line}");
+            }
+        }
+        for n in &t.notes {
+            if !n.contains("too slow to simulate") && !n.starts_with("warning") {
+                println!("note: {n}");
+            }
+        }
+    }
     println!("ok");
     Ok(())
+}
+
+/// One rate of a sweep, once run.
+struct RateRun {
+    requested: f64,
+    dir: PathBuf,
+    result: Result<mca_io::job::JobResult, String>,
+}
+
+fn rate_dir_name(rate: f64) -> String {
+    format!("rate_{rate:e}_per_s")
+}
+
+fn sweep(
+    scenario: &Path,
+    rates: Option<String>,
+    out: Option<PathBuf>,
+    jobs: Option<usize>,
+    resolution: Option<f64>,
+    force: bool,
+) -> Result<(), Fail> {
+    use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+    use std::sync::Mutex;
+    let resolution = check_resolution(resolution)?;
+    let rates = rates.map(|r| parse_rates(&r)).transpose()?;
+    let name = scenario.display().to_string();
+    let text = std::fs::read_to_string(scenario)
+        .map_err(|e| bad_input(format!("{name}: cannot be read: {e}")))?;
+    let build = |rate: Option<f64>| {
+        mca_io::build::build_with(
+            &text,
+            &name,
+            mca_io::build::Options {
+                resolution,
+                strain_rate: rate,
+                ..Default::default()
+            },
+        )
+        .map_err(|e| bad_input(e.to_string()))
+    };
+    // Validate once, at the first rate asked for.
+    let first = build(rates.as_ref().map(|r| r[0]))?;
+    let Some(test) = first.test.clone() else {
+        return Err(bad_input(format!(
+            "{name}: has no [test] section; `mca sweep` runs a standard test at several rates (see docs/guide.md)"
+        )));
+    };
+    let mut rates = match rates {
+        Some(r) => r,
+        None if !test.params.rates.is_empty() => test.params.rates.clone(),
+        None => {
+            return Err(bad_input(format!(
+                "--rates is needed: the [test] of {name} has no `rates` list"
+            )))
+        }
+    };
+    rates.sort_by(f64::total_cmp);
+    rates.dedup();
+    let reference = test.params.reference_rate.unwrap_or(rates[0]);
+    if !rates.iter().any(|r| (r / reference - 1.0).abs() < 1e-9) {
+        eprintln!(
+            "note: the reference rate {} of the DIF is not among the rates; it is run too",
+            format_quantity(reference, Dim::Rate)
+        );
+        rates.push(reference);
+        rates.sort_by(f64::total_cmp);
+    }
+    drop(first);
+    let dir = out.unwrap_or_else(|| default_out(scenario));
+    prepare_sweep_dir(&dir, &rates, force)?;
+    for &r in &rates {
+        for line in describe_rate(&test, r) {
+            eprintln!("{line}");
+        }
+    }
+    let cores = threads_or_default(None)?;
+    let jobs = match jobs {
+        Some(0) => return Err(bad_input("--jobs 0: must be at least 1")),
+        Some(j) => j,
+        None => cores,
+    }
+    .min(rates.len());
+    let threads = (cores / jobs).max(1);
+    eprintln!(
+        "sweep of {} rates, {} at a time on {} thread(s) each; results in {}",
+        rates.len(),
+        jobs,
+        threads,
+        dir.display()
+    );
+    let next = AtomicUsize::new(0);
+    let done_steps: Vec<std::sync::Arc<AtomicU64>> = rates
+        .iter()
+        .map(|_| std::sync::Arc::new(AtomicU64::new(0)))
+        .collect();
+    let total_steps: Vec<AtomicU64> = rates.iter().map(|_| AtomicU64::new(0)).collect();
+    let finished = AtomicUsize::new(0);
+    let results: Mutex<Vec<Option<RateRun>>> = Mutex::new((0..rates.len()).map(|_| None).collect());
+    let start = std::time::Instant::now();
+    std::thread::scope(|s| {
+        for _ in 0..jobs {
+            s.spawn(|| loop {
+                let k = next.fetch_add(1, Ordering::SeqCst);
+                if k >= rates.len() {
+                    break;
+                }
+                let rate = rates[k];
+                let rdir = dir.join(rate_dir_name(rate));
+                let result = build(Some(rate)).map_err(|f| f.message).and_then(|b| {
+                    std::fs::create_dir_all(&rdir)
+                        .map_err(|e| format!("cannot create {}: {e}", rdir.display()))?;
+                    total_steps[k].store(b.plan.n_steps, Ordering::Relaxed);
+                    let counter = done_steps[k].clone();
+                    let progress: Box<dyn FnMut(u64, u64) + Send> =
+                        Box::new(move |step, _| counter.store(step, Ordering::Relaxed));
+                    mca_io::job::execute(b, &name, &rdir, threads, Some(progress))
+                        .map_err(|e| e.to_string())
+                });
+                done_steps[k].store(total_steps[k].load(Ordering::Relaxed), Ordering::Relaxed);
+                match &result {
+                    Ok(r) => eprintln!(
+                        "rate {}: peak {} at strain {:.3e}, {} ({:.0} s)",
+                        format_quantity(rate, Dim::Rate),
+                        format_quantity(
+                            r.outcome
+                                .measured
+                                .get("peak_stress_pa")
+                                .copied()
+                                .unwrap_or(0.0),
+                            Dim::Pressure
+                        ),
+                        r.outcome
+                            .measured
+                            .get("strain_at_peak")
+                            .copied()
+                            .unwrap_or(0.0),
+                        r.outcome.stop_reason,
+                        r.outcome.wall_time
+                    ),
+                    Err(e) => eprintln!("rate {}: failed: {e}", format_quantity(rate, Dim::Rate)),
+                }
+                results.lock().unwrap()[k] = Some(RateRun {
+                    requested: rate,
+                    dir: rdir,
+                    result,
+                });
+                finished.fetch_add(1, Ordering::SeqCst);
+            });
+        }
+        // Progress: the steps done of the runs started, now and then.
+        let mut last = std::time::Instant::now();
+        while finished.load(Ordering::SeqCst) < rates.len() {
+            std::thread::sleep(std::time::Duration::from_millis(200));
+            if last.elapsed().as_secs_f64() >= 15.0 {
+                last = std::time::Instant::now();
+                let done: u64 = done_steps.iter().map(|c| c.load(Ordering::Relaxed)).sum();
+                let total: u64 = total_steps.iter().map(|c| c.load(Ordering::Relaxed)).sum();
+                eprintln!(
+                    "sweep: {}/{} runs done; the runs started are {:.0}% through their steps ({:.0} s)",
+                    finished.load(Ordering::SeqCst),
+                    rates.len(),
+                    100.0 * done as f64 / total.max(1) as f64,
+                    start.elapsed().as_secs_f64()
+                );
+            }
+        }
+    });
+    let runs: Vec<RateRun> = results
+        .into_inner()
+        .unwrap()
+        .into_iter()
+        .flatten()
+        .collect();
+    write_sweep(&dir, &runs, reference, &test, start.elapsed().as_secs_f64())
+}
+
+/// Make the sweep directory ready: refuse to mix with earlier results
+/// unless `force`, which removes only what a sweep writes.
+fn prepare_sweep_dir(dir: &Path, rates: &[f64], force: bool) -> Result<(), Fail> {
+    if dir.exists() {
+        if !dir.is_dir() {
+            return Err(bad_input(format!(
+                "--out {}: exists and is not a directory",
+                dir.display()
+            )));
+        }
+        let non_empty = std::fs::read_dir(dir)
+            .map(|mut r| r.next().is_some())
+            .unwrap_or(false);
+        if non_empty && !force {
+            return Err(bad_input(format!(
+                "output directory {} exists and is not empty; pass --force to replace the results of an earlier sweep there, or choose another --out",
+                dir.display()
+            )));
+        }
+        if force {
+            let mut names: Vec<String> = SWEEP_NAMES.iter().map(|s| s.to_string()).collect();
+            if let Ok(rd) = std::fs::read_dir(dir) {
+                for e in rd.flatten() {
+                    let n = e.file_name().to_string_lossy().into_owned();
+                    if n.starts_with("rate_") && n.ends_with("_per_s") {
+                        names.push(n);
+                    }
+                }
+            }
+            for n in names {
+                let p = dir.join(&n);
+                let r = if p.is_dir() {
+                    std::fs::remove_dir_all(&p)
+                } else if p.exists() {
+                    std::fs::remove_file(&p)
+                } else {
+                    Ok(())
+                };
+                r.map_err(|e| failed(format!("cannot remove {}: {e}", p.display())))?;
+            }
+        }
+    }
+    let _ = rates;
+    std::fs::create_dir_all(dir)
+        .map_err(|e| failed(format!("cannot create {}: {e}", dir.display())))
+}
+
+/// Files a sweep writes besides its rate folders.
+const SWEEP_NAMES: [&str; 4] = ["dif.csv", "dif.png", "stress_strain.png", "sweep.json"];
+
+fn write_sweep(
+    dir: &Path,
+    runs: &[RateRun],
+    reference: f64,
+    test: &mca_io::protocol::TestSetup,
+    wall: f64,
+) -> Result<(), Fail> {
+    use mca_io::plot::{linear_plot, log_x_plot, Series};
+    let peak = |r: &RateRun| -> Option<(f64, f64)> {
+        let o = &r.result.as_ref().ok()?.outcome;
+        Some((
+            *o.measured.get("peak_stress_pa")?,
+            o.measured.get("strain_at_peak").copied().unwrap_or(0.0),
+        ))
+    };
+    let ref_peak = runs
+        .iter()
+        .find(|r| (r.requested / reference - 1.0).abs() < 1e-9)
+        .and_then(peak);
+    let mut csv = String::from("strain_rate_per_s,peak_stress_pa,dif,strain_at_peak\n");
+    let mut dif_points = Vec::new();
+    let mut entries = Vec::new();
+    for r in runs {
+        let (p, e) = peak(r).unwrap_or((f64::NAN, f64::NAN));
+        let dif = ref_peak.map(|(rp, _)| p / rp).unwrap_or(f64::NAN);
+        csv.push_str(&format!("{:e},{:e},{:e},{:e}\n", r.requested, p, dif, e));
+        if dif.is_finite() {
+            dif_points.push((r.requested, dif));
+        }
+        let mut entry = serde_json::json!({
+            "strain_rate_per_s": r.requested,
+            "dir": r.dir.file_name().map(|n| n.to_string_lossy().into_owned()),
+            "peak_stress_pa": p,
+            "dif": dif,
+            "strain_at_peak": e,
+        });
+        match &r.result {
+            Ok(j) => {
+                for k in [
+                    "simulated_strain_rate_per_s",
+                    "time_scale",
+                    "wave_transits_to_failure",
+                    "stop_reason",
+                    "fragments",
+                    "notes",
+                ] {
+                    if let Some(v) = j.summary.get(k) {
+                        entry[k] = v.clone();
+                    }
+                }
+            }
+            Err(m) => entry["error"] = serde_json::json!(m),
+        }
+        entries.push(entry);
+    }
+    let io = |what: &str, e: std::io::Error| failed(format!("cannot write {what}: {e}"));
+    mca_io::atomic::write_atomic(&dir.join("dif.csv"), csv.as_bytes())
+        .map_err(|e| io("dif.csv", e))?;
+    let summary = serde_json::json!({
+        "test": test.params.kind.name(),
+        "reference_rate_per_s": reference,
+        "reference_peak_stress_pa": ref_peak.map(|p| p.0),
+        "wall_time_s": wall,
+        "rates": entries,
+    });
+    let mut text = serde_json::to_string_pretty(&summary).unwrap_or_default();
+    text.push('\n');
+    mca_io::atomic::write_atomic(&dir.join("sweep.json"), text.as_bytes())
+        .map_err(|e| io("sweep.json", e))?;
+    if !dif_points.is_empty() {
+        let series = vec![
+            Series {
+                points: dif_points.clone(),
+                color: [40, 80, 200],
+                markers: false,
+                label: format!("{}, simulated", test.params.kind.name()),
+            },
+            Series {
+                points: dif_points,
+                color: [40, 80, 200],
+                markers: true,
+                label: String::new(),
+            },
+        ];
+        log_x_plot(&dir.join("dif.png"), &series, "strain rate [1/s]", "DIF")
+            .map_err(|e| io("dif.png", e))?;
+    }
+    let palette: [[u8; 3]; 8] = [
+        [40, 80, 200],
+        [200, 40, 40],
+        [40, 160, 60],
+        [200, 130, 0],
+        [130, 40, 170],
+        [0, 150, 160],
+        [120, 120, 120],
+        [0, 0, 0],
+    ];
+    let curves: Vec<Series> = runs
+        .iter()
+        .enumerate()
+        .filter_map(|(k, r)| {
+            let j = r.result.as_ref().ok()?;
+            Some(Series {
+                points: j
+                    .curve
+                    .iter()
+                    .map(|(e, s)| (e.abs(), s.abs() / 1e6))
+                    .collect(),
+                color: palette[k % palette.len()],
+                markers: false,
+                label: format_quantity(r.requested, Dim::Rate),
+            })
+        })
+        .collect();
+    if !curves.is_empty() {
+        let x = if test.params.kind == mca_lab::protocol::TestKind::Shear {
+            "shear strain"
+        } else {
+            "strain"
+        };
+        linear_plot(&dir.join("stress_strain.png"), &curves, x, "stress [MPa]")
+            .map_err(|e| io("stress_strain.png", e))?;
+    }
+    println!("rate [1/s]  peak [Pa]  DIF  strain at peak");
+    for e in summary["rates"].as_array().into_iter().flatten() {
+        println!(
+            "{:e}  {:.4e}  {:.3}  {:.3e}",
+            e["strain_rate_per_s"].as_f64().unwrap_or(f64::NAN),
+            e["peak_stress_pa"].as_f64().unwrap_or(f64::NAN),
+            e["dif"].as_f64().unwrap_or(f64::NAN),
+            e["strain_at_peak"].as_f64().unwrap_or(f64::NAN)
+        );
+    }
+    println!(
+        "dif.csv, dif.png and stress_strain.png written to {}",
+        dir.display()
+    );
+    let failures: Vec<String> = runs
+        .iter()
+        .filter_map(|r| {
+            r.result
+                .as_ref()
+                .err()
+                .map(|m| format!("rate {}: {m}", format_quantity(r.requested, Dim::Rate)))
+        })
+        .collect();
+    if failures.is_empty() {
+        Ok(())
+    } else {
+        Err(failed(failures.join("\n")))
+    }
 }

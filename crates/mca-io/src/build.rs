@@ -12,7 +12,7 @@ use mca_core::plasticity::{Hardening, Nikolaevsky};
 use mca_core::sim::{stability_limit, SimError};
 use mca_core::specimen::SpecimenError;
 use mca_core::{Axis, Dimension, Lattice, Material, Shape, Simulation, Specimen, SpecimenSpec};
-use mca_lab::{Measures, Plan, WaveProbe};
+use mca_lab::{Plan, WaveProbe};
 use toml::Spanned;
 
 /// Default time-step factor κ.
@@ -38,6 +38,8 @@ pub struct Built {
     pub material: Material,
     /// Specimen length along the measure axis (or largest extent) [m].
     pub length: f64,
+    /// The standard test, if the scenario has a `[test]`.
+    pub test: Option<crate::protocol::TestSetup>,
 }
 
 fn axis_of(c: &mut Checker, s: &Spanned<String>, key: &str) -> Option<Axis> {
@@ -100,6 +102,10 @@ pub struct Options {
     pub allow_unstable: bool,
     /// A lower cap on the number of elements than [`MAX_ELEMENTS`].
     pub max_elements: Option<f64>,
+    /// The strain rate of a `[test]`, instead of the file's [1/s].
+    pub strain_rate: Option<f64>,
+    /// Elements across the specimen's width, instead of the element size.
+    pub resolution: Option<f64>,
 }
 
 /// Read, validate and build a scenario. `file` names it in messages.
@@ -166,7 +172,7 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
     let s = sf.specimen.get_ref().clone();
     let s_span = sf.specimen.span();
     let shape_name = c.choice(&s.shape, "specimen.shape", &["box", "cylinder", "disc"]);
-    let d = c.bounded(
+    let mut d = c.bounded(
         &s.element_size,
         "specimen.element_size",
         Dim::Length,
@@ -339,6 +345,34 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
         }
         _ => None,
     };
+    // The test protocol, and the element size its resolution asks for.
+    let test = sf
+        .test
+        .as_ref()
+        .and_then(|t| crate::protocol::parse(&mut c, t, plane));
+    if let Some(t) = &sf.test {
+        for (present, what) in [
+            (!sf.boundary.is_empty(), "[[boundary]]"),
+            (sf.measure.is_some(), "[measure]"),
+            (sf.cell.is_some(), "[cell]"),
+            (sf.run.duration.is_some(), "run.duration"),
+            (sf.run.axial_strain.is_some(), "run.axial_strain"),
+        ] {
+            if present {
+                c.problem(
+                    t.span(),
+                    "test",
+                    format!("sets up the loading and the end of the run itself; remove {what} (or the [test])"),
+                );
+            }
+        }
+    }
+    let resolution = options
+        .resolution
+        .or(test.as_ref().and_then(|t| t.resolution));
+    if let (Some(r), Some(shape)) = (resolution, &shape) {
+        d = Some(crate::protocol::width(shape, plane) / r);
+    }
     let lattice = match packing {
         Some("simple-cubic") => Lattice::SimpleCubic,
         Some("hexagonal") | Some("jittered-hexagonal") => Lattice::Hexagonal,
@@ -403,7 +437,7 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
         ),
         None => None,
     };
-    if run.duration.is_none() && run.axial_strain.is_none() {
+    if run.duration.is_none() && run.axial_strain.is_none() && sf.test.is_none() {
         c.problem(
             0..0,
             "run",
@@ -471,7 +505,7 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
     if !c.problems.is_empty() {
         return Err(c.finish(file).unwrap_err());
     }
-    let material = Material {
+    let mut material = Material {
         name: m.name.clone().unwrap_or_else(|| "material".into()),
         density,
         youngs_modulus: young,
@@ -481,7 +515,101 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
         friction,
         kinetics,
     };
+    let mut kappa = kappa;
     let limit = stability_limit(&material, dimension);
+    // The test's rate: slow ones run faster with scaled kinetic times.
+    let axis_default = axis.unwrap_or(Axis::Z);
+    let mut test_setup = None;
+    if let (Some(params), Some(t)) = (&test, &sf.test) {
+        let load_axis = crate::protocol::load_axis(params, &shape, axis_default, plane);
+        let length = shape.extent()[load_axis.index()];
+        let transit = length / material.p_wave_speed();
+        let kind = params.kind;
+        let estimate =
+            mca_lab::protocol::strain_estimate(&material, kind, params.pressure).or(params
+                .max_strain
+                .map(|e| e / crate::protocol::MAX_STRAIN_FACTOR));
+        let requested = options.strain_rate.or(params.strain_rate);
+        match (estimate, requested) {
+            (None, _) => c.problem(
+                t.span(),
+                "test.max_strain",
+                "is needed: the material has neither plasticity nor fracture to fail by".into(),
+            ),
+            (_, None) => c.problem(
+                t.span(),
+                "test.strain_rate",
+                "missing key `strain_rate` (or give the rates to `mca sweep`)".into(),
+            ),
+            (Some(est), Some(req)) => {
+                let rate = mca_lab::protocol::plan_rate(
+                    req,
+                    est,
+                    transit,
+                    params.min_transits,
+                    params.time_scaling,
+                );
+                let mut notes = Vec::new();
+                if rate.scaled() {
+                    notes.push(format!(
+                        "{} is too slow to simulate directly: it runs at {} (loading to the estimated failure strain {:.2e} spans {:.0} wave transits, so inertia is negligible) with the kinetic times multiplied by {:.3e}, none below the lesser of itself and one wave transit",
+                        crate::units::format_quantity(req, Dim::Rate),
+                        crate::units::format_quantity(rate.simulated, Dim::Rate),
+                        est,
+                        rate.transits,
+                        rate.time_scale
+                    ));
+                    if let Some(kn) = material.kinetics.as_mut() {
+                        for (law, name) in [
+                            (&mut kn.relaxation_time, "relaxation_time"),
+                            (&mut kn.incubation_time, "incubation_time"),
+                            (&mut kn.breaking_time, "breaking_time"),
+                        ] {
+                            let TimeLaw::Constant(t0) = *law;
+                            if t0 <= 0.0 {
+                                continue;
+                            }
+                            let t1 = mca_lab::protocol::scaled_time(t0, rate.time_scale, transit);
+                            *law = TimeLaw::Constant(t1);
+                            let q = |v: f64| crate::units::format_quantity(v, Dim::Time);
+                            notes.push(if t1 == t0 {
+                                format!("{name} {} kept: it is shorter than a wave transit ({}), so it shapes the crack dynamics and its effect at the simulated rate is below 1/{:.0}", q(t0), q(transit), rate.transits)
+                            } else {
+                                format!("{name} {} scaled to {}", q(t0), q(t1))
+                            });
+                        }
+                    }
+                }
+                if rate.transits < mca_lab::protocol::MIN_EQUILIBRIUM_TRANSITS {
+                    notes.push(format!(
+                        "warning: at {} the specimen fails after about {:.1} wave transits (fewer than {:.0}): it cannot reach stress equilibrium, and its strength reflects its inertia",
+                        crate::units::format_quantity(rate.simulated, Dim::Rate),
+                        rate.transits,
+                        mca_lab::protocol::MIN_EQUILIBRIUM_TRANSITS
+                    ));
+                }
+                let ramp = params
+                    .ramp
+                    .unwrap_or((10.0 * transit).min(0.2 * est / rate.simulated));
+                let max_strain = params
+                    .max_strain
+                    .unwrap_or(crate::protocol::MAX_STRAIN_FACTOR * est)
+                    .min(0.5);
+                test_setup = Some(crate::protocol::TestSetup {
+                    params: params.clone(),
+                    rate,
+                    strain_estimate: est,
+                    transit_time: transit,
+                    ramp,
+                    max_strain,
+                    notes,
+                });
+            }
+        }
+        if !c.problems.is_empty() {
+            return Err(c.finish(file).unwrap_err());
+        }
+    }
     if kappa > limit && !options.allow_unstable {
         let q = run.time_step_factor.as_ref().unwrap();
         c.bad_value(
@@ -492,6 +620,38 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
         );
     }
     // The time step must resolve the kinetic times (spec §4.7).
+    // A scaled run instead drops a time whose effect ε̇ t / ε_f is below
+    // 1e-3, or takes a smaller step to resolve it.
+    let c_p = material.p_wave_speed();
+    if let (Some(ts), Some(kn)) = (&mut test_setup, material.kinetics.as_mut()) {
+        if ts.rate.scaled() {
+            let rate = ts.rate.simulated;
+            for (law, per, name) in [
+                (&mut kn.incubation_time, 20.0, "incubation_time"),
+                (&mut kn.breaking_time, 10.0, "breaking_time"),
+            ] {
+                let t = law.min_time();
+                let dt = kappa.min(limit) * d / c_p;
+                if t > 0.0 && dt > t / per * (1.0 + 1e-9) {
+                    let effect = rate * t / ts.strain_estimate;
+                    if effect < 1e-3 {
+                        ts.notes.push(format!(
+                            "the scaled {name} {} is below the time step and its effect ε̇·t/ε_f = {effect:.1e} is negligible: taken as 0",
+                            crate::units::format_quantity(t, Dim::Time)
+                        ));
+                        *law = TimeLaw::Constant(0.0);
+                    } else {
+                        let k = kappa.min(limit) * (t / per) / dt;
+                        ts.notes.push(format!(
+                            "time_step_factor lowered from {kappa:.3} to {k:.4} to resolve the scaled {name} {}",
+                            crate::units::format_quantity(t, Dim::Time)
+                        ));
+                        kappa = k;
+                    }
+                }
+            }
+        }
+    }
     if let (Some(kn), Some(ks)) = (&material.kinetics, &m.kinetics) {
         let dt = kappa.min(limit) * d / material.p_wave_speed();
         let ks = ks.get_ref();
@@ -509,7 +669,7 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
                 "breaking_time",
             ),
         ] {
-            if t > 0.0 && dt > t / per {
+            if t > 0.0 && dt > t / per * (1.0 + 1e-9) {
                 let q = q.as_ref().unwrap();
                 c.bad_value(
                     q.span(),
@@ -571,8 +731,32 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
     sim.dt = kappa * d / material.p_wave_speed();
     sim.damping = damping;
 
-    // Boundaries.
+    // The test's loading.
     let mut max_ramp = 0.0f64;
+    let mut test_measures = None;
+    let mut test_length = None;
+    if let (Some(ts), Some(t)) = (&test_setup, &sf.test) {
+        let la = crate::protocol::load_axis(&ts.params, &shape, axis_default, plane);
+        test_measures = crate::protocol::setup(
+            &mut c,
+            t.span(),
+            &ts.params,
+            la,
+            ts.rate.simulated,
+            ts.ramp,
+            &mut sim,
+            &specimen,
+            &material,
+            d,
+        );
+        if test_measures.is_none() {
+            return Err(c.finish(file).unwrap_err());
+        }
+        max_ramp = ts.ramp;
+        test_length = Some(shape.extent()[la.index()]);
+    }
+
+    // Boundaries.
     let mut names: Vec<String> = Vec::new();
     for (k, b) in sf.boundary.iter().enumerate() {
         let b = b.get_ref();
@@ -763,8 +947,8 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
     }
 
     // Measurements.
-    let mut measures = Measures::default();
-    let mut length = shape.extent().max_element();
+    let mut measures = test_measures.unwrap_or_default();
+    let mut length = test_length.unwrap_or(shape.extent().max_element());
     if let Some(ms) = &sf.measure {
         let ms = ms.get_ref();
         let axis = axis_of(&mut c, &ms.axis, "measure.axis");
@@ -857,9 +1041,15 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
     }
 
     // Length of the run.
-    let n_steps = match (duration, stop_strain) {
-        (Some(t), _) => (t / sim.dt).ceil() as u64,
-        (None, Some(eps)) => {
+    let n_steps = match (duration, stop_strain, &test_setup) {
+        (_, _, Some(ts)) => {
+            // Strain at time t after a sine ramp: ε̇ (t − t_r (1 − 2/π)).
+            let t_end =
+                ts.max_strain / ts.rate.simulated + ts.ramp * (1.0 - 2.0 / std::f64::consts::PI);
+            (1.02 * t_end / sim.dt).ceil() as u64
+        }
+        (Some(t), _, _) => (t / sim.dt).ceil() as u64,
+        (None, Some(eps), None) => {
             // Estimate from the driven separation rate; the strain stops it.
             let a = measures.axis.map(|a| a.index()).unwrap_or(2);
             let rate = sim
@@ -883,9 +1073,14 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
         _ => 0,
     };
     if n_steps > 1_000_000_000 {
+        let key = if test_setup.is_some() {
+            "test.strain_rate"
+        } else {
+            "run.duration"
+        };
         c.problem(
             0..0,
-            "run.duration",
+            key,
             format!("needs {n_steps} steps; at most 1e9 are allowed"),
         );
     }
@@ -976,6 +1171,26 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
         if let Some(t) = duration {
             sf.run.duration = Some(sp(num(t)));
         }
+        if let (Some(ts), Some(t)) = (&test_setup, sf.test.as_mut()) {
+            let t = t.get_mut();
+            let p = &ts.params;
+            t.strain_rate = Some(sp(num(ts.rate.requested)));
+            t.platens = Some(sp(if p.bonded { "bonded" } else { "free-slip" }.to_string()));
+            if p.kind == mca_lab::protocol::TestKind::ConfinedCompression {
+                t.confining_pressure = Some(sp(num(p.pressure)));
+            }
+            t.ramp = Some(sp(num(ts.ramp)));
+            t.stop_drop = Some(sp(num(p.stop_drop)));
+            t.max_strain = Some(sp(num(ts.max_strain)));
+            t.time_scaling = Some(p.time_scaling);
+            t.min_transits = Some(sp(num(p.min_transits)));
+            if let Some(r) = &mut t.reference_rate {
+                *r = sp(num(p.reference_rate.unwrap_or(0.0)));
+            }
+            if !p.rates.is_empty() {
+                t.rates = Some(sp(p.rates.iter().map(|r| num(*r)).collect()));
+            }
+        }
         sf.output.frames = Some(sp(frames));
         sf.output.history_every = Some(sp(every as i64));
         sf.output.pairs = Some(sf.output.pairs.unwrap_or(true));
@@ -994,10 +1209,17 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
     }
     let resolved = toml::to_string(&sf).unwrap_or_default();
     let pair_frames = sf.output.pairs.unwrap_or(true);
+    let can_break = material.fracture.is_some();
     let plan = Plan {
         sim,
         n_steps,
-        stop_strain,
+        stop_strain: test_setup.as_ref().map(|t| t.max_strain).or(stop_strain),
+        stop_drop: test_setup
+            .as_ref()
+            .map(|t| t.params.stop_drop)
+            .filter(|d| *d > 0.0),
+        fit_band: test_setup.as_ref().map(|_| (0.1, 0.5)),
+        fragments: can_break,
         history_every: every,
         frames: frames.max(0) as u64,
         pair_frames,
@@ -1014,6 +1236,7 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
         p_wave_speed: material.p_wave_speed(),
         material,
         length,
+        test: test_setup,
     })
 }
 

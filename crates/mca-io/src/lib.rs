@@ -7,8 +7,10 @@
 pub mod atomic;
 pub mod build;
 pub mod calibration_data;
+pub mod job;
 pub mod output;
 pub mod plot;
+pub mod protocol;
 pub mod scenario;
 pub mod units;
 pub mod vtu;

@@ -10,9 +10,10 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 /// Files a run writes, so that `--force` removes only these.
-pub const OUTPUT_NAMES: [&str; 7] = [
+pub const OUTPUT_NAMES: [&str; 8] = [
     "history.csv",
     "cracks.csv",
+    "fragments.csv",
     "frames.pvd",
     "pairs.pvd",
     "frames",
@@ -227,6 +228,11 @@ pub fn write_elements(path: &Path, sim: &Simulation) -> std::io::Result<()> {
     let vm: Vec<f64> = e.stress.iter().map(|s| s.von_mises()).collect();
     let mat: Vec<i32> = e.material.iter().map(|m| *m as i32).collect();
     let damage: Vec<f64> = (0..n).map(|k| e.damage(k)).collect();
+    let fragment: Vec<i32> = mca_core::fragments::label(sim)
+        .0
+        .iter()
+        .map(|f| *f as i32)
+        .collect();
     let piece = Piece {
         points: &points,
         cells: Cells::Vertices,
@@ -286,6 +292,11 @@ pub fn write_elements(path: &Path, sim: &Simulation) -> std::io::Result<()> {
                 components: 1,
                 data: ArrayData::F64(&e.plastic_strain),
             },
+            DataArray {
+                name: "fragment",
+                components: 1,
+                data: ArrayData::I32(&fragment),
+            },
         ],
         cell_data: vec![],
     };
@@ -336,6 +347,23 @@ pub fn write_pairs(path: &Path, sim: &Simulation) -> std::io::Result<()> {
         ],
     };
     write_vtu(path, &piece)
+}
+
+/// Write `fragments.csv` atomically: one row per fragment, largest first
+/// (fragment 0 is the largest; the frames' "fragment" field uses the same
+/// numbers).
+pub fn write_fragments(
+    dir: &Path,
+    fragments: &[mca_core::fragments::Fragment],
+) -> std::io::Result<()> {
+    let mut text = String::from("fragment,elements,mass_kg,volume_m3,equivalent_diameter_m\n");
+    for (k, f) in fragments.iter().enumerate() {
+        text.push_str(&format!(
+            "{k},{},{:e},{:e},{:e}\n",
+            f.elements, f.mass, f.volume, f.equivalent_diameter
+        ));
+    }
+    write_atomic(&dir.join("fragments.csv"), text.as_bytes())
 }
 
 /// Write `summary.json` atomically.

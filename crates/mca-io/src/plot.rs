@@ -229,6 +229,90 @@ const GLYPHS: &[(char, [&str; 7])] = &[
         ],
     ),
     (
+        'x',
+        [
+            "     ", "     ", "#   #", " # # ", "  #  ", " # # ", "#   #",
+        ],
+    ),
+    (
+        'h',
+        [
+            "#    ", "#    ", "# ## ", "##  #", "#   #", "#   #", "#   #",
+        ],
+    ),
+    (
+        'g',
+        [
+            "     ", " ####", "#   #", "#   #", " ####", "    #", " ### ",
+        ],
+    ),
+    (
+        'y',
+        [
+            "     ", "     ", "#   #", "#   #", " ####", "    #", " ### ",
+        ],
+    ),
+    (
+        'v',
+        [
+            "     ", "     ", "#   #", "#   #", "#   #", " # # ", "  #  ",
+        ],
+    ),
+    (
+        'k',
+        [
+            "#    ", "#    ", "#  # ", "# #  ", "##   ", "# #  ", "#  # ",
+        ],
+    ),
+    (
+        'b',
+        [
+            "#    ", "#    ", "# ## ", "##  #", "#   #", "#   #", "#### ",
+        ],
+    ),
+    (
+        'w',
+        [
+            "     ", "     ", "#   #", "#   #", "# # #", "# # #", " # # ",
+        ],
+    ),
+    (
+        'E',
+        [
+            "#####", "#    ", "#    ", "#### ", "#    ", "#    ", "#####",
+        ],
+    ),
+    (
+        'S',
+        [
+            " ####", "#    ", "#    ", " ### ", "    #", "    #", "#### ",
+        ],
+    ),
+    (
+        'T',
+        [
+            "#####", "  #  ", "  #  ", "  #  ", "  #  ", "  #  ", "  #  ",
+        ],
+    ),
+    (
+        '=',
+        [
+            "     ", "     ", "#####", "     ", "#####", "     ", "     ",
+        ],
+    ),
+    (
+        ',',
+        [
+            "     ", "     ", "     ", "     ", "     ", "  #  ", " #   ",
+        ],
+    ),
+    (
+        '%',
+        [
+            "##   ", "##  #", "   # ", "  #  ", " #   ", "#  ##", "   ##",
+        ],
+    ),
+    (
         'D',
         [
             "#### ", "#   #", "#   #", "#   #", "#   #", "#   #", "#### ",
@@ -427,21 +511,59 @@ pub fn log_x_plot(
     x_label: &str,
     y_label: &str,
 ) -> std::io::Result<()> {
+    plot(path, series, x_label, y_label, true)
+}
+
+/// Plot series on linear axes (both from 0 unless the data go below) to a
+/// PNG file.
+pub fn linear_plot(
+    path: &Path,
+    series: &[Series],
+    x_label: &str,
+    y_label: &str,
+) -> std::io::Result<()> {
+    plot(path, series, x_label, y_label, false)
+}
+
+/// A tick step of about a sixth of `span`: 1, 2 or 5 times a power of ten.
+fn tick_step(span: f64) -> f64 {
+    let raw = span / 6.0;
+    let mag = 10f64.powf(raw.log10().floor());
+    [1.0, 2.0, 5.0, 10.0]
+        .iter()
+        .map(|m| m * mag)
+        .find(|s| *s >= raw)
+        .unwrap_or(raw)
+}
+
+fn plot(
+    path: &Path,
+    series: &[Series],
+    x_label: &str,
+    y_label: &str,
+    log_x: bool,
+) -> std::io::Result<()> {
     let (w, h) = (900usize, 560usize);
     let (l, r, t, b) = (90.0, 30.0, 30.0, 80.0);
     let mut cv = Canvas::new(w, h);
     let all: Vec<(f64, f64)> = series
         .iter()
         .flat_map(|s| s.points.iter().copied())
-        .filter(|p| p.0 > 0.0)
+        .filter(|p| (p.0 > 0.0 || !log_x) && p.0.is_finite() && p.1.is_finite())
         .collect();
     let (xmin, xmax) = all.iter().fold((f64::INFINITY, 0.0f64), |(a, b), p| {
         (a.min(p.0), b.max(p.0))
     });
-    let (d0, d1) = (
-        xmin.log10().floor(),
-        xmax.log10().ceil().max(xmin.log10().floor() + 1.0),
-    );
+    let (d0, d1) = if log_x {
+        (
+            xmin.log10().floor(),
+            xmax.log10().ceil().max(xmin.log10().floor() + 1.0),
+        )
+    } else {
+        let x0 = xmin.min(0.0);
+        let x1 = if xmax > x0 { xmax } else { x0 + 1.0 };
+        (x0, x1 + 0.02 * (x1 - x0))
+    };
     let ymax = all.iter().fold(0.0f64, |m, p| m.max(p.1)) * 1.08;
     let ymin = all
         .iter()
@@ -449,14 +571,27 @@ pub fn log_x_plot(
         .min(0.0f64.max(ymax * 0.0))
         * 0.95;
     let (pw, ph) = (w as f64 - l - r, h as f64 - t - b);
-    let px = |x: f64| l + (x.log10() - d0) / (d1 - d0) * pw;
+    let px = |x: f64| {
+        let u = if log_x { x.log10() } else { x };
+        l + (u - d0) / (d1 - d0) * pw
+    };
     let py = |y: f64| t + ph - (y - ymin) / (ymax - ymin) * ph;
     let grey = [200, 200, 200];
     let black = [0, 0, 0];
-    for d in d0 as i64..=d1 as i64 {
-        let x = px(10f64.powi(d as i32));
+    let x_ticks: Vec<f64> = if log_x {
+        (d0 as i64..=d1 as i64)
+            .map(|d| 10f64.powi(d as i32))
+            .collect()
+    } else {
+        let s = tick_step(d1 - d0);
+        let first = (d0 / s).ceil() as i64;
+        let last = (d1 / s).floor() as i64;
+        (first..=last).map(|k| k as f64 * s).collect()
+    };
+    for xv in x_ticks {
+        let x = px(xv);
         cv.line(x, t, x, t + ph, 1, grey);
-        let s = nice_label(10f64.powi(d as i32));
+        let s = nice_label(xv);
         cv.text(
             x - Canvas::text_width(&s, 2) / 2.0,
             t + ph + 10.0,
@@ -465,15 +600,7 @@ pub fn log_x_plot(
             black,
         );
     }
-    let step = {
-        let raw = (ymax - ymin) / 6.0;
-        let mag = 10f64.powf(raw.log10().floor());
-        [1.0, 2.0, 5.0, 10.0]
-            .iter()
-            .map(|m| m * mag)
-            .find(|s| *s >= raw)
-            .unwrap_or(raw)
-    };
+    let step = tick_step(ymax - ymin);
     let mut y = (ymin / step).ceil() * step;
     while y <= ymax {
         cv.line(l, py(y), l + pw, py(y), 1, grey);
@@ -493,7 +620,7 @@ pub fn log_x_plot(
         let pts: Vec<(f64, f64)> = s
             .points
             .iter()
-            .filter(|p| p.0 > 0.0)
+            .filter(|p| (p.0 > 0.0 || !log_x) && p.0.is_finite() && p.1.is_finite())
             .map(|p| (px(p.0), py(p.1)))
             .collect();
         if s.markers {

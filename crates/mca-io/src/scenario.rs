@@ -350,6 +350,58 @@ pub struct MeasureSection {
     pub wave_speed: Option<Spanned<WaveSection>>,
 }
 
+/// `[test]`: a standard test protocol, which sets up the boundaries, the
+/// measurements and the end of the run itself.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct TestSection {
+    /// "uniaxial-compression", "uniaxial-tension", "confined-compression",
+    /// "brazilian" or "shear".
+    pub kind: Spanned<String>,
+    /// Nominal strain rate (axial; diametral for the Brazilian test;
+    /// engineering shear for shear).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub strain_rate: Option<Q>,
+    /// Loading axis.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub axis: Option<Spanned<String>>,
+    /// "free-slip" or "bonded".
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub platens: Option<Spanned<String>>,
+    /// Thickness of the driven layers.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub platen_depth: Option<Q>,
+    /// Lateral pressure of a confined test (compression positive).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub confining_pressure: Option<Q>,
+    /// Ramp time of the loading.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ramp: Option<Q>,
+    /// Stop once the stress has fallen by this fraction of the peak.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stop_drop: Option<Q>,
+    /// Stop at this magnitude of strain.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_strain: Option<Q>,
+    /// Rates of `mca sweep` when `--rates` is not given.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rates: Option<Spanned<Vec<Quantity>>>,
+    /// Quasi-static reference rate of the DIF.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reference_rate: Option<Q>,
+    /// Run rates too slow to simulate at a faster rate with scaled kinetic
+    /// times.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time_scaling: Option<bool>,
+    /// Wave transits of the specimen the loading must span to count as
+    /// quasi-static.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min_transits: Option<Q>,
+    /// Elements across the specimen's width (sets the element size).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub resolution: Option<Q>,
+}
+
 /// A scenario file as written.
 #[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
@@ -376,6 +428,9 @@ pub struct ScenarioFile {
     /// Measurements.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub measure: Option<Spanned<MeasureSection>>,
+    /// A standard test.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub test: Option<Spanned<TestSection>>,
 }
 
 /// One problem in a scenario file.

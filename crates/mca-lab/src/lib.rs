@@ -4,6 +4,7 @@
 //! stress–strain curve, wave speeds), and the test protocols, sweeps and
 //! calibration built on them.
 
+pub mod protocol;
 pub mod run;
 
 pub use run::{Measures, Observer, Outcome, Plan, Row, WaveProbe};

@@ -33,6 +33,18 @@ pub struct Measures {
     pub lateral: Vec<u32>,
     /// Fit E and ν.
     pub moduli: bool,
+    /// Fit the shear modulus (τ against γ of a cell in shear).
+    pub shear_modulus: bool,
+    /// Measure a periodic cell instead of platens: the stress is the
+    /// volume-average component (a, b) and the strain the cell's (the
+    /// engineering shear strain for a ≠ b).
+    pub cell_component: Option<(usize, usize)>,
+    /// With `cell_component`, the lateral axis whose cell strain is the
+    /// lateral strain.
+    pub cell_lateral: Option<usize>,
+    /// Count the bonds that break within a central band: (axis normal to
+    /// the band, its centre, its half-width [m]).
+    pub band: Option<(usize, f64, f64)>,
     /// Time a wave.
     pub wave: Option<WaveProbe>,
 }
@@ -56,6 +68,14 @@ pub struct Plan {
     pub measures: Measures,
     /// Ramp time of the loading (moduli are fitted after it) [s].
     pub ramp: f64,
+    /// Stop once the stress has fallen by this fraction of its peak after
+    /// failure began (a test's post-peak drop).
+    pub stop_drop: Option<f64>,
+    /// Fit the moduli on the rows before the peak whose |stress| lies in
+    /// this band of fractions of the peak (instead of after the ramp).
+    pub fit_band: Option<(f64, f64)>,
+    /// Label the fragments at the end.
+    pub fragments: bool,
 }
 
 /// One row of history.
@@ -110,6 +130,10 @@ pub struct Outcome {
     pub measured: BTreeMap<String, f64>,
     /// Why the run stopped.
     pub stop_reason: String,
+    /// The fragments at the end, largest first (with `Plan::fragments`).
+    pub fragments: Vec<mca_core::fragments::Fragment>,
+    /// Each element's fragment (with `Plan::fragments`).
+    pub fragment_of: Vec<u32>,
     /// The health check's finding, if the run stopped unstable.
     pub fault: Option<mca_core::sim::Fault>,
 }
@@ -129,7 +153,26 @@ impl Plan {
             energy: sim.energy.clone(),
             ..Default::default()
         };
-        if let Some(axis) = m.axis {
+        if let Some((a, b)) = m.cell_component {
+            let idx = |a: usize, b: usize| -> usize {
+                match (a.min(b), a.max(b)) {
+                    (x, y) if x == y => x,
+                    (1, 2) => 3,
+                    (0, 2) => 4,
+                    _ => 5,
+                }
+            };
+            let k = idx(a, b);
+            row.nominal_stress = row.stress.0[k];
+            row.axial_strain = if a == b {
+                row.cell_strain[k]
+            } else {
+                2.0 * row.cell_strain[k]
+            };
+            if let Some(l) = m.cell_lateral {
+                row.lateral_strain = row.cell_strain[l];
+            }
+        } else if let Some(axis) = m.axis {
             let a = axis.index();
             let mut f = Vec::new();
             if let Some(t) = m.top {
@@ -176,18 +219,44 @@ impl Plan {
         let mut wave_times: [Option<f64>; 2] = [None, None];
         let mut wave_prev = [0.0f64; 2];
         let mut stop_reason = "end of run".to_string();
-        let mut peak: Option<(f64, f64)> = None;
+        // Peak |stress|, the strain and time at it.
+        let mut peak: Option<(f64, f64, f64)> = None;
+        let can_break = self.sim.materials.iter().any(|m| m.fracture.is_some());
         let (mut tensile, mut shear) = (0u64, 0u64);
+        let mut in_band = 0u64;
         let mut fault = None;
         loop {
             let step = self.sim.steps;
             let last = step >= self.n_steps;
             if step.is_multiple_of(self.history_every) || last {
                 let row = self.row(&self.sim, gauge0);
-                if peak.is_none_or(|(s, _)| row.nominal_stress.abs() > s) {
-                    peak = Some((row.nominal_stress.abs(), row.axial_strain));
+                if peak.is_none_or(|(s, _, _)| row.nominal_stress.abs() > s) {
+                    peak = Some((row.nominal_stress.abs(), row.axial_strain, row.time));
                 }
                 obs.history(&self.sim, &row)?;
+                if let (Some(drop), Some((s, e, _))) = (self.stop_drop, peak) {
+                    // Only a drop after failure began counts: waves make the
+                    // stress wobble before it.
+                    let failing = if can_break {
+                        self.sim.broken_pairs > 0
+                    } else {
+                        row.time > 2.0 * self.ramp
+                    };
+                    if failing
+                        && !last
+                        && s > 0.0
+                        && row.nominal_stress.abs() <= (1.0 - drop) * s
+                        && row.axial_strain.abs() > e.abs()
+                    {
+                        stop_reason =
+                            format!("stress fell to {:.0}% of its peak", 100.0 * (1.0 - drop));
+                        rows.push(row);
+                        if next_frame <= self.frames {
+                            obs.frame(&self.sim, next_frame)?;
+                        }
+                        break;
+                    }
+                }
                 if let Some(limit) = self.stop_strain {
                     if row.axial_strain.abs() >= limit && !last {
                         stop_reason = format!("axial strain reached {limit}");
@@ -218,6 +287,11 @@ impl Plan {
             if !self.sim.events.is_empty() {
                 let events = std::mem::take(&mut self.sim.events);
                 for ev in &events {
+                    if let Some((a, c, hw)) = self.measures.band {
+                        if (ev.position[a] - c).abs() <= hw {
+                            in_band += 1;
+                        }
+                    }
                     match ev.mode {
                         mca_core::state::BreakMode::Tensile => tensile += 1,
                         mca_core::state::BreakMode::Shear => shear += 1,
@@ -249,6 +323,12 @@ impl Plan {
             measured.insert("broken_pairs".to_string(), self.sim.broken_pairs as f64);
             measured.insert("tensile_cracks".to_string(), tensile as f64);
             measured.insert("shear_cracks".to_string(), shear as f64);
+            if self.measures.band.is_some() && tensile + shear > 0 {
+                measured.insert(
+                    "central_band_fraction".to_string(),
+                    in_band as f64 / (tensile + shear) as f64,
+                );
+            }
         }
         if let (Some(w), [Some(t0), Some(t1)]) = (&self.measures.wave, wave_times) {
             measured.insert(
@@ -256,8 +336,25 @@ impl Plan {
                 (w.x[1] - w.x[0]).abs() / (t1 - t0),
             );
         }
+        let fit: Vec<&Row> = match (self.fit_band, peak) {
+            (Some((lo, hi)), Some((s, _, t))) => rows
+                .iter()
+                .filter(|r| {
+                    r.time <= t
+                        && r.nominal_stress.abs() >= lo * s
+                        && r.nominal_stress.abs() <= hi * s
+                })
+                .collect(),
+            _ => rows.iter().filter(|r| r.time > self.ramp).collect(),
+        };
+        if self.measures.shear_modulus {
+            let g: Vec<f64> = fit.iter().map(|r| r.axial_strain).collect();
+            let t: Vec<f64> = fit.iter().map(|r| r.nominal_stress).collect();
+            if let Some(gm) = slope(&g, &t) {
+                measured.insert("shear_modulus_pa".to_string(), gm);
+            }
+        }
         if self.measures.moduli {
-            let fit: Vec<&Row> = rows.iter().filter(|r| r.time > self.ramp).collect();
             let (e, nu) = fit_moduli(&fit);
             if self.sim.dimension == mca_core::Dimension::PlaneStrain {
                 // In plane strain the curve gives E' = E/(1 − ν²) and
@@ -278,13 +375,42 @@ impl Plan {
                 }
             }
         }
-        if self.measures.top.is_some() || self.measures.bottom.is_some() {
-            if let Some((s, e)) = peak {
+        if self.measures.top.is_some()
+            || self.measures.bottom.is_some()
+            || self.measures.cell_component.is_some()
+        {
+            if let Some((s, e, _)) = peak {
                 measured.insert("peak_stress_pa".to_string(), s);
                 measured.insert("strain_at_peak".to_string(), e);
             }
         }
+        let (fragment_of, fragments) = if self.fragments {
+            mca_core::fragments::label(&self.sim)
+        } else {
+            (Vec::new(), Vec::new())
+        };
+        if self.fragments {
+            let total: f64 = fragments.iter().map(|f| f.mass).sum();
+            measured.insert("fragments".to_string(), fragments.len() as f64);
+            if let Some(f) = fragments.first() {
+                measured.insert("largest_fragment_mass_fraction".to_string(), f.mass / total);
+            }
+            // Mass-weighted median fragment mass: half the mass is in
+            // fragments at least this heavy.
+            let mut acc = 0.0;
+            for f in &fragments {
+                acc += f.mass;
+                if acc >= 0.5 * total {
+                    measured.insert("median_fragment_mass_kg".to_string(), f.mass);
+                    break;
+                }
+            }
+            let single = fragments.iter().filter(|f| f.elements == 1).count();
+            measured.insert("single_element_fragments".to_string(), single as f64);
+        }
         Ok(Outcome {
+            fragments,
+            fragment_of,
             steps: self.sim.steps,
             wall_time: start.elapsed().as_secs_f64(),
             measured,
