@@ -38,6 +38,12 @@ const BAD: &[(&str, &str)] = &[
     ("negative-friction", "negative-friction.toml:5: material.friction = -0.3: must not be negative"),
     ("kinetics-unresolved", "kinetics-unresolved.toml:11: material.kinetics.incubation_time = \"0.2 us\": is not resolved by the time step 40.25 ns: it needs Δt ≤ incubation_time/20 = 10 ns, 4.0 times smaller; lower run.time_step_factor to 0.037 or the element size"),
     ("plane-cylinder", "plane-cylinder.toml:9: specimen.shape = \"cylinder\": is a 3D shape; in 2D use \"box\" (a rectangle) or \"disc\""),
+    ("test-unknown-kind", "test-unknown-kind.toml:24: test.kind = \"torsion\": must be one of \"uniaxial-compression\", \"uniaxial-tension\", \"confined-compression\", \"brazilian\", \"shear\""),
+    ("test-with-boundary", "test-with-boundary.toml:23: test: sets up the loading and the end of the run itself; remove [[boundary]] (or the [test])"),
+    ("test-confined-without-pressure", "test-confined-without-pressure.toml:23: test.confining_pressure: missing key `confining_pressure` for kind = \"confined-compression\""),
+    ("test-brazilian-on-a-box", "test-brazilian-on-a-box.toml:23: test.kind: \"brazilian\" needs specimen.shape = \"disc\" (not periodic)"),
+    ("test-negative-rate", "test-negative-rate.toml:25: test.rates = -100: every rate must be positive"),
+    ("test-stop-drop-one", "test-stop-drop-one.toml:26: test.stop_drop = 1: must be at least 0 (0: run to max_strain) and below 1"),
     ("hardening-table-not-increasing", "hardening-table-not-increasing.toml:8: material.plasticity.hardening_table.plastic_strain = [0.0, 0.02, 0.01]: must start at 0 and increase strictly"),
 ];
 
@@ -369,4 +375,109 @@ fn a_run_driven_unstable_stops_with_the_diagnostic_and_exit_1() {
         .contains("became unstable"));
     let h = std::fs::read_to_string(out.join("history.csv")).unwrap();
     assert!(h.ends_with('\n') && h.lines().count() > 2);
+}
+
+const SWEEP: &str = "tests/scenarios/tension-sweep.toml";
+
+#[test]
+fn sweep_refuses_an_empty_or_non_positive_rate_list() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("sweep");
+    let out = out.to_str().unwrap();
+    for (rates, want) in [
+        ("", "error: --rates \"\": must list at least one strain rate, e.g. --rates 1e-3,1,1000\n"),
+        (" , ", "error: --rates \" , \": must list at least one strain rate, e.g. --rates 1e-3,1,1000\n"),
+        ("1,-2", "error: --rates: \"-2\" is not positive: every rate must be a positive strain rate in 1/s\n"),
+        ("0", "error: --rates: \"0\" is not positive: every rate must be a positive strain rate in 1/s\n"),
+    ] {
+        let o = mca(&["sweep", SWEEP, "--rates", rates, "--out", out]);
+        assert_eq!(o.status.code(), Some(2), "--rates {rates:?}");
+        assert_eq!(stderr(&o), want);
+        assert!(!Path::new(out).exists());
+    }
+    let o = mca(&[
+        "sweep",
+        "examples/elastic-compression.toml",
+        "--rates",
+        "1",
+        "--out",
+        out,
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("has no [test] section"),
+        "{}",
+        stderr(&o)
+    );
+}
+
+#[test]
+fn check_says_which_rates_are_scaled_and_which_are_too_fast_for_equilibrium() {
+    let o = mca(&["check", SWEEP, "--rates", "0.01,1000"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout).into_owned();
+    let scaled = text
+        .lines()
+        .find(|l| l.starts_with("rate 0.01 1/s: scaled, simulated at"))
+        .unwrap_or_else(|| panic!("{text}"));
+    assert!(
+        scaled.contains("more than the 100 that make it quasi-static"),
+        "{scaled}"
+    );
+    assert!(
+        text.lines().any(|l| l.starts_with("warning: at 1000 1/s the specimen fails after about")
+            && l.ends_with("(fewer than 4): it cannot reach stress equilibrium, so its strength reflects its inertia")),
+        "{text}"
+    );
+}
+
+#[test]
+fn sweep_writes_the_dif_curve_and_one_run_per_rate() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("sweep");
+    let o = mca(&[
+        "sweep",
+        SWEEP,
+        "--out",
+        out.to_str().unwrap(),
+        "--jobs",
+        "2",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let csv = std::fs::read_to_string(out.join("dif.csv")).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(
+        lines[0],
+        "strain_rate_per_s,peak_stress_pa,dif,strain_at_peak"
+    );
+    assert_eq!(lines.len(), 3);
+    let row = |k: usize| -> Vec<f64> { lines[k].split(',').map(|v| v.parse().unwrap()).collect() };
+    let (slow, fast) = (row(1), row(2));
+    assert_eq!(slow[0], 0.01);
+    assert_eq!(slow[2], 1.0);
+    assert!(fast[2] > 1.5, "DIF at 100 1/s: {}", fast[2]);
+    assert!((fast[1] / slow[1] - fast[2]).abs() < 1e-12);
+    for png in ["dif.png", "stress_strain.png"] {
+        let bytes = std::fs::read(out.join(png)).unwrap();
+        assert_eq!(&bytes[1..4], b"PNG", "{png}");
+    }
+    // The slow rate ran faster with scaled times, and says so.
+    let s = summary(&out.join("rate_1e-2_per_s"));
+    assert_eq!(s["strain_rate_per_s"], 0.01);
+    let sim = s["simulated_strain_rate_per_s"].as_f64().unwrap();
+    assert!(sim > 0.01);
+    assert!((s["time_scale"].as_f64().unwrap() - 0.01 / sim).abs() < 1e-15);
+    let f = summary(&out.join("rate_1e2_per_s"));
+    assert_eq!(f["time_scale"], 1.0);
+    assert!(out.join("rate_1e2_per_s/fragments.csv").exists());
+    // A second sweep into the same folder needs --force.
+    let o = mca(&[
+        "sweep",
+        SWEEP,
+        "--out",
+        out.to_str().unwrap(),
+        "--rates",
+        "100",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
 }

@@ -529,7 +529,10 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
             mca_lab::protocol::strain_estimate(&material, kind, params.pressure).or(params
                 .max_strain
                 .map(|e| e / crate::protocol::MAX_STRAIN_FACTOR));
-        let requested = options.strain_rate.or(params.strain_rate);
+        let requested = options
+            .strain_rate
+            .or(params.strain_rate)
+            .or(params.rates.first().copied());
         match (estimate, requested) {
             (None, _) => c.problem(
                 t.span(),

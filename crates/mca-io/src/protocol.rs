@@ -448,7 +448,7 @@ pub fn setup(
                 .find(|&b| b != a && (plane && b != 2 || !plane && b != disc_axis.index()))
                 .unwrap_or(0);
             let centre = sim.elements.pos0.iter().map(|p| p[across]).sum::<f64>() / n as f64;
-            m.band = Some((across, centre, diameter / 8.0));
+            m.band = Some((across, centre, diameter / 6.0));
         }
         _ => {
             m.area = specimen.cross_section(axis);

@@ -43,7 +43,9 @@ pub struct Measures {
     /// lateral strain.
     pub cell_lateral: Option<usize>,
     /// Count the bonds that break within a central band: (axis normal to
-    /// the band, its centre, its half-width [m]).
+    /// the band, its centre, its half-width [m]). Reported as the fraction
+    /// of the bonds broken up to the peak (`central_band_fraction`) and
+    /// over the whole run (`central_band_fraction_at_end`).
     pub band: Option<(usize, f64, f64)>,
     /// Time a wave.
     pub wave: Option<WaveProbe>,
@@ -224,7 +226,10 @@ impl Plan {
         let can_break = self.sim.materials.iter().any(|m| m.fracture.is_some());
         let (mut tensile, mut shear) = (0u64, 0u64);
         let mut in_band = 0u64;
+        // (in band, all) bonds broken up to the peak.
+        let mut band_at_peak = (0u64, 0u64);
         let mut fault = None;
+        let mut first_break: Option<(f64, f64)> = None;
         loop {
             let step = self.sim.steps;
             let last = step >= self.n_steps;
@@ -232,6 +237,7 @@ impl Plan {
                 let row = self.row(&self.sim, gauge0);
                 if peak.is_none_or(|(s, _, _)| row.nominal_stress.abs() > s) {
                     peak = Some((row.nominal_stress.abs(), row.axial_strain, row.time));
+                    band_at_peak = (in_band, tensile + shear);
                 }
                 obs.history(&self.sim, &row)?;
                 if let (Some(drop), Some((s, e, _))) = (self.stop_drop, peak) {
@@ -285,6 +291,10 @@ impl Plan {
                 }
             }
             if !self.sim.events.is_empty() {
+                if first_break.is_none() {
+                    let row = self.row(&self.sim, gauge0);
+                    first_break = Some((row.nominal_stress.abs(), row.axial_strain));
+                }
                 let events = std::mem::take(&mut self.sim.events);
                 for ev in &events {
                     if let Some((a, c, hw)) = self.measures.band {
@@ -323,11 +333,23 @@ impl Plan {
             measured.insert("broken_pairs".to_string(), self.sim.broken_pairs as f64);
             measured.insert("tensile_cracks".to_string(), tensile as f64);
             measured.insert("shear_cracks".to_string(), shear as f64);
-            if self.measures.band.is_some() && tensile + shear > 0 {
-                measured.insert(
-                    "central_band_fraction".to_string(),
-                    in_band as f64 / (tensile + shear) as f64,
-                );
+            if let Some((s, e)) = first_break {
+                measured.insert("stress_at_first_break_pa".to_string(), s);
+                measured.insert("strain_at_first_break".to_string(), e);
+            }
+            if self.measures.band.is_some() {
+                if band_at_peak.1 > 0 {
+                    measured.insert(
+                        "central_band_fraction".to_string(),
+                        band_at_peak.0 as f64 / band_at_peak.1 as f64,
+                    );
+                }
+                if tensile + shear > 0 {
+                    measured.insert(
+                        "central_band_fraction_at_end".to_string(),
+                        in_band as f64 / (tensile + shear) as f64,
+                    );
+                }
             }
         }
         if let (Some(w), [Some(t0), Some(t1)]) = (&self.measures.wave, wave_times) {
