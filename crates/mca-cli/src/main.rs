@@ -690,16 +690,49 @@ fn sweep(
         }
     }
     let cores = threads_or_default(None)?;
+    // Build every rate first: rates that resolve to the same simulation
+    // (slow rates run at the quasi-static rate with the same kept or
+    // floored times) are run once and their results copied.
+    let builds: Vec<Result<mca_io::build::Built, String>> = rates
+        .iter()
+        .map(|r| build(Some(*r)).map_err(|f| f.message))
+        .collect();
+    let key = |b: &mca_io::build::Built| {
+        format!(
+            "{:e}|{:e}|{}|{:?}",
+            b.test.as_ref().map(|t| t.rate.simulated).unwrap_or(0.0),
+            b.plan.sim.dt,
+            b.plan.n_steps,
+            b.plan
+                .sim
+                .materials
+                .iter()
+                .map(|m| m.kinetics.clone())
+                .collect::<Vec<_>>()
+        )
+    };
+    let keys: Vec<Option<String>> = builds.iter().map(|b| b.as_ref().ok().map(key)).collect();
+    let same_as: Vec<Option<usize>> = (0..rates.len())
+        .map(|k| {
+            keys[k]
+                .as_ref()
+                .and_then(|kk| (0..k).find(|&j| keys[j].as_ref() == Some(kk)))
+        })
+        .collect();
+    let unique: Vec<usize> = (0..rates.len()).filter(|&k| same_as[k].is_none()).collect();
+    let builds: Vec<Mutex<Option<Result<mca_io::build::Built, String>>>> =
+        builds.into_iter().map(|b| Mutex::new(Some(b))).collect();
     let jobs = match jobs {
         Some(0) => return Err(bad_input("--jobs 0: must be at least 1")),
         Some(j) => j,
         None => cores,
     }
-    .min(rates.len());
+    .min(unique.len());
     let threads = (cores / jobs).max(1);
     eprintln!(
-        "sweep of {} rates, {} at a time on {} thread(s) each; results in {}",
+        "sweep of {} rates ({} distinct runs), {} at a time on {} thread(s) each; results in {}",
         rates.len(),
+        unique.len(),
         jobs,
         threads,
         dir.display()
@@ -716,22 +749,26 @@ fn sweep(
     std::thread::scope(|s| {
         for _ in 0..jobs {
             s.spawn(|| loop {
-                let k = next.fetch_add(1, Ordering::SeqCst);
-                if k >= rates.len() {
+                let u = next.fetch_add(1, Ordering::SeqCst);
+                if u >= unique.len() {
                     break;
                 }
+                let k = unique[u];
                 let rate = rates[k];
                 let rdir = dir.join(rate_dir_name(rate));
-                let result = build(Some(rate)).map_err(|f| f.message).and_then(|b| {
-                    std::fs::create_dir_all(&rdir)
-                        .map_err(|e| format!("cannot create {}: {e}", rdir.display()))?;
-                    total_steps[k].store(b.plan.n_steps, Ordering::Relaxed);
-                    let counter = done_steps[k].clone();
-                    let progress: Box<dyn FnMut(u64, u64) + Send> =
-                        Box::new(move |step, _| counter.store(step, Ordering::Relaxed));
-                    mca_io::job::execute(b, &name, &rdir, threads, Some(progress))
-                        .map_err(|e| e.to_string())
-                });
+                let built = builds[k].lock().unwrap().take();
+                let result = built
+                    .unwrap_or_else(|| Err("not built".into()))
+                    .and_then(|b| {
+                        std::fs::create_dir_all(&rdir)
+                            .map_err(|e| format!("cannot create {}: {e}", rdir.display()))?;
+                        total_steps[k].store(b.plan.n_steps, Ordering::Relaxed);
+                        let counter = done_steps[k].clone();
+                        let progress: Box<dyn FnMut(u64, u64) + Send> =
+                            Box::new(move |step, _| counter.store(step, Ordering::Relaxed));
+                        mca_io::job::execute(b, &name, &rdir, threads, Some(progress))
+                            .map_err(|e| e.to_string())
+                    });
                 done_steps[k].store(total_steps[k].load(Ordering::Relaxed), Ordering::Relaxed);
                 match &result {
                     Ok(r) => eprintln!(
@@ -765,7 +802,7 @@ fn sweep(
         }
         // Progress: the steps done of the runs started, now and then.
         let mut last = std::time::Instant::now();
-        while finished.load(Ordering::SeqCst) < rates.len() {
+        while finished.load(Ordering::SeqCst) < unique.len() {
             std::thread::sleep(std::time::Duration::from_millis(200));
             if last.elapsed().as_secs_f64() >= 15.0 {
                 last = std::time::Instant::now();
@@ -774,20 +811,81 @@ fn sweep(
                 eprintln!(
                     "sweep: {}/{} runs done; the runs started are {:.0}% through their steps ({:.0} s)",
                     finished.load(Ordering::SeqCst),
-                    rates.len(),
+                    unique.len(),
                     100.0 * done as f64 / total.max(1) as f64,
                     start.elapsed().as_secs_f64()
                 );
             }
         }
     });
-    let runs: Vec<RateRun> = results
-        .into_inner()
-        .unwrap()
-        .into_iter()
-        .flatten()
-        .collect();
+    let mut results = results.into_inner().unwrap();
+    for k in 0..rates.len() {
+        let Some(j) = same_as[k] else { continue };
+        let built = builds[k].lock().unwrap().take();
+        let copied = match (&results[j], built) {
+            (Some(src), Some(Ok(b))) => copy_run(src, rates[k], &b, &dir),
+            _ => None,
+        };
+        results[k] = copied;
+    }
+    let runs: Vec<RateRun> = results.into_iter().flatten().collect();
     write_sweep(&dir, &runs, reference, &test, start.elapsed().as_secs_f64())
+}
+
+/// The results of `src` for `rate`, which resolved to the same simulation:
+/// its folder copied, with this rate's resolved scenario and summary.
+fn copy_run(src: &RateRun, rate: f64, built: &mca_io::build::Built, dir: &Path) -> Option<RateRun> {
+    let rdir = dir.join(rate_dir_name(rate));
+    let result = match &src.result {
+        Err(e) => Err(e.clone()),
+        Ok(r) => (|| -> Result<mca_io::job::JobResult, String> {
+            copy_dir(&src.dir, &rdir)
+                .map_err(|e| format!("cannot copy {}: {e}", src.dir.display()))?;
+            let mut summary = r.summary.clone();
+            if let Some(t) = &built.test {
+                summary["strain_rate_per_s"] = serde_json::json!(t.rate.requested);
+                summary["time_scale"] = serde_json::json!(t.rate.time_scale);
+                summary["notes"] = serde_json::json!(t.notes);
+            }
+            summary["same_run_as"] = serde_json::json!(rate_dir_name(src.requested));
+            mca_io::output::write_summary(&rdir, &summary).map_err(|e| e.to_string())?;
+            mca_io::atomic::write_atomic(
+                &rdir.join("scenario.resolved.toml"),
+                built.resolved.as_bytes(),
+            )
+            .map_err(|e| e.to_string())?;
+            Ok(mca_io::job::JobResult {
+                outcome: r.outcome.clone(),
+                summary,
+                curve: r.curve.clone(),
+                elements: r.elements,
+            })
+        })(),
+    };
+    eprintln!(
+        "rate {}: the same simulation as {} (copied)",
+        format_quantity(rate, Dim::Rate),
+        format_quantity(src.requested, Dim::Rate)
+    );
+    Some(RateRun {
+        requested: rate,
+        dir: rdir,
+        result,
+    })
+}
+
+fn copy_dir(from: &Path, to: &Path) -> std::io::Result<()> {
+    std::fs::create_dir_all(to)?;
+    for e in std::fs::read_dir(from)? {
+        let e = e?;
+        let target = to.join(e.file_name());
+        if e.file_type()?.is_dir() {
+            copy_dir(&e.path(), &target)?;
+        } else {
+            std::fs::copy(e.path(), target)?;
+        }
+    }
+    Ok(())
 }
 
 /// Make the sweep directory ready: refuse to mix with earlier results
@@ -866,8 +964,14 @@ fn write_sweep(
         let (p, e) = peak(r).unwrap_or((f64::NAN, f64::NAN));
         let dif = ref_peak.map(|(rp, _)| p / rp).unwrap_or(f64::NAN);
         csv.push_str(&format!("{:e},{:e},{:e},{:e}\n", r.requested, p, dif, e));
+        let transits = r
+            .result
+            .as_ref()
+            .ok()
+            .and_then(|j| j.summary["wave_transits_to_failure"].as_f64())
+            .unwrap_or(f64::INFINITY);
         if dif.is_finite() {
-            dif_points.push((r.requested, dif));
+            dif_points.push((r.requested, dif, transits));
         }
         let mut entry = serde_json::json!({
             "strain_rate_per_s": r.requested,
@@ -910,20 +1014,37 @@ fn write_sweep(
     mca_io::atomic::write_atomic(&dir.join("sweep.json"), text.as_bytes())
         .map_err(|e| io("sweep.json", e))?;
     if !dif_points.is_empty() {
-        let series = vec![
+        use mca_lab::protocol::MIN_EQUILIBRIUM_TRANSITS;
+        let pick = |inertial: bool| -> Vec<(f64, f64)> {
+            dif_points
+                .iter()
+                .filter(|p| (p.2 < MIN_EQUILIBRIUM_TRANSITS) == inertial)
+                .map(|p| (p.0, p.1))
+                .collect()
+        };
+        let mut series = vec![
             Series {
-                points: dif_points.clone(),
+                points: dif_points.iter().map(|p| (p.0, p.1)).collect(),
                 color: [40, 80, 200],
                 markers: false,
                 label: format!("{}, simulated", test.params.kind.name()),
             },
             Series {
-                points: dif_points,
+                points: pick(false),
                 color: [40, 80, 200],
                 markers: true,
                 label: String::new(),
             },
         ];
+        let inertial = pick(true);
+        if !inertial.is_empty() {
+            series.push(Series {
+                points: inertial,
+                color: [200, 120, 0],
+                markers: true,
+                label: "fewer than 4 wave transits to failure: inertia".into(),
+            });
+        }
         log_x_plot(&dir.join("dif.png"), &series, "strain rate [1/s]", "DIF")
             .map_err(|e| io("dif.png", e))?;
     }

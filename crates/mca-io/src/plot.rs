@@ -1,6 +1,6 @@
 //! Small line plots written as PNG, with no font files and no system
 //! libraries: a raster canvas, a built-in 5×7 pixel font for axis labels,
-//! and a PNG encoder with stored (uncompressed) deflate blocks.
+//! and a PNG encoder (zlib via the pure-Rust miniz_oxide).
 
 use std::path::Path;
 
@@ -422,28 +422,14 @@ impl Canvas {
         (s.chars().count() as i64 * 6 * scale) as f64
     }
 
-    /// Encode as PNG (8-bit RGB, no compression).
+    /// Encode as PNG (8-bit RGB, zlib-compressed).
     pub fn png(&self) -> Vec<u8> {
         let mut raw = Vec::with_capacity((self.width * 3 + 1) * self.height);
         for y in 0..self.height {
             raw.push(0);
             raw.extend_from_slice(&self.pixels[3 * y * self.width..3 * (y + 1) * self.width]);
         }
-        let mut z = vec![0x78, 0x01];
-        let chunks: Vec<&[u8]> = raw.chunks(65535).collect();
-        for (k, c) in chunks.iter().enumerate() {
-            z.push(if k + 1 == chunks.len() { 1 } else { 0 });
-            let len = c.len() as u16;
-            z.extend_from_slice(&len.to_le_bytes());
-            z.extend_from_slice(&(!len).to_le_bytes());
-            z.extend_from_slice(c);
-        }
-        let (mut a, mut b) = (1u32, 0u32);
-        for &v in &raw {
-            a = (a + v as u32) % 65521;
-            b = (b + a) % 65521;
-        }
-        z.extend_from_slice(&((b << 16) | a).to_be_bytes());
+        let z = miniz_oxide::deflate::compress_to_vec_zlib(&raw, 6);
         let mut out = vec![0x89, b'P', b'N', b'G', 0x0d, 0x0a, 0x1a, 0x0a];
         let mut ihdr = Vec::new();
         ihdr.extend_from_slice(&(self.width as u32).to_be_bytes());
@@ -641,7 +627,7 @@ fn plot(
         black,
     );
     cv.text(10.0, t - 22.0, y_label, 2, black);
-    for (k, s) in series.iter().enumerate() {
+    for (k, s) in series.iter().filter(|s| !s.label.is_empty()).enumerate() {
         let (x, y) = (l + 20.0, t + 15.0 + 22.0 * k as f64);
         if s.markers {
             cv.disc(x + 10.0, y + 7.0, 6.0, s.color);
