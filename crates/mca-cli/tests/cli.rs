@@ -205,10 +205,10 @@ fn elastic_compression_example_reports_the_moduli() {
     let s = summary(&out);
     let e = s["youngs_modulus_pa"].as_f64().unwrap();
     let nu = s["poisson_ratio"].as_f64().unwrap();
-    // A 12-element-wide fcc cylinder is softened by its free surface (the
-    // surface elements lack outer bonds; see docs/model.md): the modulus
-    // comes out some 8% below the input, ν close to it.
-    assert!(e > 0.85 * 30e9 && e < 1.02 * 30e9, "E = {e:e}");
+    // A 12-element-wide fcc cylinder: with the surface correction of the
+    // carved geometry (docs/model.md, "Free surfaces") its free surface no
+    // longer softens it (it read 8% low before).
+    assert!((e / 30e9 - 1.0).abs() < 0.03, "E = {e:e}");
     assert!((nu - 0.2).abs() < 0.02, "ν = {nu}");
 }
 

@@ -4,10 +4,18 @@
 //! see [`crate::geometry::closure`]) by keeping the elements whose centres lie
 //! inside the shape. Bonds across a periodic face are kept only along the
 //! axes the specimen is periodic in; the element volumes and contact areas
-//! are those of the block, so an element on a free surface simply lacks its
-//! outer neighbours.
+//! are those of the block, so an element on a free surface lacks its outer
+//! neighbours and its fabric Σ q S n⊗n falls short of Ω I. The surface
+//! correction then changes the areas of the bonds near free surfaces so
+//! that this deficit lies along the free normals (exactly where the lattice
+//! allows it, in least squares elsewhere) while closure and the interior
+//! elements' F3 are kept; see `surface_correction`.
 
-use crate::geometry::{build_geometry, GeometryError, GeometryReport, Lattice, LatticeBlock};
+use crate::geometry::closure::{area_projection, sym_ddot, ElementRows, ProjectionPairs};
+use crate::geometry::{
+    build_geometry, GeometryError, GeometryReport, Lattice, LatticeBlock, SurfaceReport,
+};
+use crate::math::Sym;
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
@@ -292,12 +300,35 @@ impl Specimen {
             return Err(SpecimenError::Empty);
         }
         let mut bonds = Vec::new();
+        // Outward normals of the free surfaces an element lies on, from the
+        // bonds it lost in the carving: the radial direction of a round
+        // shape, the face normal of a non-periodic block face.
+        let mut normals: Vec<Vec<DVec3>> = vec![Vec::new(); positions.len()];
         for (k, p) in block.pairs.iter().enumerate() {
             let (mi, mj) = (map[p.i as usize], map[p.j as usize]);
-            if mi == u32::MAX || mj == u32::MAX {
-                continue;
-            }
-            if (0..3).any(|a| p.image[a] != 0 && !spec.periodic[a]) {
+            let cut: Vec<usize> = (0..3)
+                .filter(|&a| p.image[a] != 0 && !spec.periodic[a])
+                .collect();
+            if mi == u32::MAX || mj == u32::MAX || !cut.is_empty() {
+                for (m, other, sign) in [(mi, mj, 1.0), (mj, mi, -1.0)] {
+                    if m == u32::MAX {
+                        continue;
+                    }
+                    let list = &mut normals[m as usize];
+                    if other == u32::MAX {
+                        if let Some((_, axis)) = round {
+                            let mut r = positions[m as usize];
+                            r[axis.index()] = 0.0;
+                            r.z *= (dim == 3) as u8 as f64;
+                            list.push(r.normalize_or_zero());
+                        }
+                    }
+                    for &a in &cut {
+                        let mut v = DVec3::ZERO;
+                        v[a] = sign * (p.image[a] as f64).signum();
+                        list.push(v);
+                    }
+                }
                 continue;
             }
             let rvec = block.bond_vector(p);
@@ -312,6 +343,38 @@ impl Specimen {
                 rvec,
             });
         }
+        if let Some((_, axis)) = round {
+            // On the staircase outline of a round shape the radial direction
+            // and the direction of the lost bonds, −Σ_j S_ij n_ij, can differ
+            // much: take both as free normals where they do (the deficit may
+            // lie in their span), so that positive areas can meet the rest.
+            let mut closure = vec![DVec3::ZERO; positions.len()];
+            for b in &bonds {
+                let n = b.rvec.normalize();
+                closure[b.i as usize] += b.area * n;
+                closure[b.j as usize] -= b.area * n;
+            }
+            for (k, list) in normals.iter_mut().enumerate() {
+                let radial = list.iter().any(|v| v[axis.index()].abs() < 0.5);
+                let mut c = -closure[k];
+                if dim == 2 {
+                    c.z = 0.0;
+                }
+                if radial && c.length() > 1e-6 * bonds[0].area {
+                    list.push(c.normalize());
+                }
+            }
+        }
+        let mut geometry = geo.report;
+        surface_correction(
+            &positions,
+            &volumes,
+            &mut bonds,
+            &normals,
+            dim,
+            spec.jitter == 0.0,
+            &mut geometry,
+        )?;
         let mut size = block.size;
         if let Some((diameter, axis)) = round {
             for a in 0..dim {
@@ -327,7 +390,7 @@ impl Specimen {
             bonds,
             cell: block.size,
             size,
-            geometry: geo.report,
+            geometry,
         })
     }
 
@@ -347,6 +410,352 @@ impl Specimen {
     pub fn cross_section(&self, axis: Axis) -> f64 {
         self.volume() / self.length(axis)
     }
+}
+
+/// Layers of elements, counted from the surface, whose bonds among
+/// themselves may change area in the surface correction.
+const SURFACE_BAND: usize = 2;
+
+/// Weight of the least-squares rows that keep the deviatoric fabric of an
+/// interior element of a jittered packing, against the rows of the surface
+/// deficit (weight 1).
+const INTERIOR_WEIGHT: f64 = 3.0;
+
+/// Bonds that the correction would shrink below this factor weigh more in
+/// the norm (their change divided by 0.3 each time) and the correction is
+/// solved again.
+const MIN_FACTOR: f64 = 0.25;
+
+/// `e_a ⊗ e_b` symmetrized and normalized (Frobenius norm 1) for an
+/// orthonormal pair.
+fn sym_unit(a: DVec3, b: DVec3, same: bool) -> Sym {
+    if same {
+        Sym::sym_outer(a, a)
+    } else {
+        Sym::sym_outer(a, b).scale(std::f64::consts::SQRT_2)
+    }
+}
+
+/// Orthonormal normals (as found, merging near-parallel ones) and the
+/// orthonormal complement spanning the free-surface tangents.
+fn surface_frame(found: &[DVec3], dim: usize) -> (Vec<DVec3>, Vec<DVec3>) {
+    let mut basis: Vec<DVec3> = Vec::new();
+    let add = |v: DVec3, basis: &mut Vec<DVec3>, tol: f64| {
+        let mut w = v;
+        for b in basis.iter() {
+            w -= w.dot(*b) * *b;
+        }
+        if w.length() > tol && basis.len() < dim {
+            basis.push(w.normalize());
+            true
+        } else {
+            false
+        }
+    };
+    for &v in found {
+        add(v, &mut basis, 0.3);
+    }
+    let k = basis.len();
+    for e in [DVec3::X, DVec3::Y, DVec3::Z].into_iter().take(dim) {
+        add(e, &mut basis, 0.3);
+    }
+    let t = basis.split_off(k);
+    (basis, t)
+}
+
+/// The surface correction of a carved specimen (see docs/model.md, "Free
+/// surfaces"): the areas of bonds near free surfaces change by the
+/// least-norm relative amounts that
+///
+/// * keep every element's closure along every direction it had it — all of
+///   them inside, the tangents of its free surfaces on a surface (hard);
+/// * keep the fabric Σ q S n⊗n of every interior element — all of it with
+///   `exact` (hard), else its trace (the element volume) hard and its
+///   deviator in least squares;
+/// * make the fabric deficit M = Ω I − F of a surface element lie in the
+///   span of its free normals: the components t⊗t and n⊗t (t a surface
+///   tangent, n a free normal) of Ω I − F vanish in least squares.
+///
+/// With `exact` (regular lattices) only the bonds between two surface
+/// elements may change, which keeps the interior exact by construction;
+/// where that cannot be met with areas above [`MIN_FACTOR`] (or at all),
+/// and on jittered packings, the bonds among the elements within
+/// [`SURFACE_BAND`] layers of the surface may change. Element volumes do
+/// not change. The residuals go into `report`.
+fn surface_correction(
+    positions: &[DVec3],
+    volumes: &[f64],
+    bonds: &mut [Bond],
+    normals: &[Vec<DVec3>],
+    dim: usize,
+    exact: bool,
+    report: &mut GeometryReport,
+) -> Result<(), GeometryError> {
+    let n = positions.len();
+    let frames: Vec<(Vec<DVec3>, Vec<DVec3>)> =
+        normals.iter().map(|f| surface_frame(f, dim)).collect();
+    let on_surface: Vec<bool> = normals.iter().map(|f| !f.is_empty()).collect();
+    // Distance in bonds from the surface, up to the band.
+    let mut nbr: Vec<Vec<usize>> = vec![Vec::new(); n];
+    for b in bonds.iter() {
+        nbr[b.i as usize].push(b.j as usize);
+        nbr[b.j as usize].push(b.i as usize);
+    }
+    let mut depth = vec![usize::MAX; n];
+    let mut front: Vec<usize> = (0..n).filter(|&i| on_surface[i]).collect();
+    for &i in &front {
+        depth[i] = 0;
+    }
+    let band_depth = if exact { 1 } else { SURFACE_BAND };
+    for level in 1..band_depth {
+        let mut next = Vec::new();
+        for &i in &front {
+            for &j in &nbr[i] {
+                if depth[j] == usize::MAX {
+                    depth[j] = level;
+                    next.push(j);
+                }
+            }
+        }
+        front = next;
+    }
+    let w_int = INTERIOR_WEIGHT;
+    let band = |i: usize| depth[i] < band_depth;
+    let ends: Vec<(usize, usize)> = bonds.iter().map(|b| (b.i as usize, b.j as usize)).collect();
+    let bnormals: Vec<DVec3> = bonds.iter().map(|b| b.rvec.normalize()).collect();
+    let areas: Vec<f64> = bonds.iter().map(|b| b.area).collect();
+    let q: Vec<(f64, f64)> = bonds.iter().map(|b| (b.q_i, b.q_j)).collect();
+    let active: Vec<bool> = ends.iter().map(|&(i, j)| band(i) && band(j)).collect();
+    let mut weight: Vec<f64> = active.iter().map(|&a| a as u8 as f64).collect();
+    let axes = [DVec3::X, DVec3::Y, DVec3::Z];
+    let rows: Vec<ElementRows> = (0..n)
+        .map(|i| {
+            let (nrm, tan) = &frames[i];
+            let mut er = ElementRows::default();
+            if on_surface[i] {
+                er.closure = tan.clone();
+                for (a, &ta) in tan.iter().enumerate() {
+                    for &tb in &tan[a..] {
+                        er.soft.push(sym_unit(ta, tb, ta == tb));
+                    }
+                    for &nc in nrm {
+                        er.soft.push(sym_unit(nc, ta, false));
+                    }
+                }
+                let mut iso = Sym::ZERO;
+                for e in axes.iter().take(dim) {
+                    iso = iso.add(&Sym::sym_outer(*e, *e).scale(volumes[i]));
+                }
+                er.fabric_target = Some(iso);
+                er.closure_target = Some(DVec3::ZERO);
+            } else {
+                er.closure = axes[..dim].to_vec();
+                let mut full = Vec::new();
+                for a in 0..dim {
+                    for b in a..dim {
+                        full.push(sym_unit(axes[a], axes[b], a == b));
+                    }
+                }
+                if exact {
+                    er.hard = full;
+                } else {
+                    // Trace, then the deviator in an orthonormal basis.
+                    let mut iso = Sym::ZERO;
+                    for e in axes.iter().take(dim) {
+                        iso = iso.add(&Sym::sym_outer(*e, *e));
+                    }
+                    er.hard.push(iso.scale(1.0 / (dim as f64).sqrt()));
+                    let d01 = Sym::sym_outer(axes[0], axes[0])
+                        .add(&Sym::sym_outer(axes[1], axes[1]).scale(-1.0))
+                        .scale(std::f64::consts::FRAC_1_SQRT_2);
+                    er.soft.push(d01.scale(w_int));
+                    if dim == 3 {
+                        let d2 = Sym::sym_outer(axes[0], axes[0])
+                            .add(&Sym::sym_outer(axes[1], axes[1]))
+                            .add(&Sym::sym_outer(axes[2], axes[2]).scale(-2.0))
+                            .scale(1.0 / 6f64.sqrt());
+                        er.soft.push(d2.scale(w_int));
+                    }
+                    for a in 0..dim {
+                        for b in a + 1..dim {
+                            er.soft.push(sym_unit(axes[a], axes[b], false).scale(w_int));
+                        }
+                    }
+                }
+                er.fabric_target = None;
+            }
+            er
+        })
+        .collect();
+    let before = surface_residuals(
+        &rows,
+        &ends,
+        &bnormals,
+        &areas,
+        &areas,
+        &q,
+        volumes,
+        &on_surface,
+    );
+    let mut sol;
+    let mut rounds = 0;
+    loop {
+        let pairs = ProjectionPairs {
+            ends: &ends,
+            normals: &bnormals,
+            areas: &areas,
+            q: &q,
+            weight: &weight,
+        };
+        sol = match area_projection(&rows, positions, volumes, &pairs, dim) {
+            Ok(s) => s,
+            // A regular interior held exactly can leave the hard rows
+            // inconsistent (a staircase outline); hold only its volumes
+            // then, as on a jittered packing.
+            Err(GeometryError::NoConvergence { .. }) if exact => {
+                return surface_correction(positions, volumes, bonds, normals, dim, false, report);
+            }
+            Err(e) => return Err(e),
+        };
+        rounds += 1;
+        let mut again = false;
+        for (w, x) in weight.iter_mut().zip(&sol.x) {
+            if *w > 0.0 && 1.0 + x < MIN_FACTOR {
+                *w *= 0.3;
+                again = true;
+            }
+        }
+        if !again || rounds == 4 {
+            break;
+        }
+    }
+    if exact && sol.x.iter().any(|x| 1.0 + x < MIN_FACTOR) {
+        // Only the bonds among surface elements are free on a regular
+        // lattice held exactly; where that needs too much, free the next
+        // layer as on a jittered packing.
+        return surface_correction(positions, volumes, bonds, normals, dim, false, report);
+    }
+    let new: Vec<f64> = areas
+        .iter()
+        .zip(&sol.x)
+        .map(|(s, x)| s * (1.0 + x))
+        .collect();
+    let after = surface_residuals(
+        &rows,
+        &ends,
+        &bnormals,
+        &new,
+        &areas,
+        &q,
+        volumes,
+        &on_surface,
+    );
+    let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
+    for (k, b) in bonds.iter_mut().enumerate() {
+        if active[k] {
+            lo = lo.min(1.0 + sol.x[k]);
+            hi = hi.max(1.0 + sol.x[k]);
+        }
+        b.area = new[k];
+    }
+    if lo < 0.05 {
+        return Err(GeometryError::SurfaceArea { factor: lo });
+    }
+    report.surface = SurfaceReport {
+        elements: on_surface.iter().filter(|&&s| s).count(),
+        closure_max: after.closure_max,
+        fabric_rms_before: before.fabric_rms,
+        fabric_rms: after.fabric_rms,
+        fabric_max: after.fabric_max,
+        interior_change_max: after.interior_max,
+        hard_residual: sol.hard_residual,
+        area_factor_range: if lo <= hi { [lo, hi] } else { [1.0, 1.0] },
+        iterations: sol.iterations,
+        passes: sol.passes,
+        exact_interior: exact,
+    };
+    Ok(())
+}
+
+struct Residuals {
+    closure_max: f64,
+    fabric_rms: f64,
+    fabric_max: f64,
+    interior_max: f64,
+}
+
+/// The residuals of the rows of a surface correction at the given areas:
+/// closure along the kept directions over Σ S, the norm of the soft fabric
+/// rows of surface elements over Ω (rms and max), and the largest change of
+/// an interior element's fabric over Ω, against the carved areas `reference`.
+#[allow(clippy::too_many_arguments)]
+fn surface_residuals(
+    rows: &[ElementRows],
+    ends: &[(usize, usize)],
+    normals: &[DVec3],
+    areas: &[f64],
+    reference: &[f64],
+    q: &[(f64, f64)],
+    volumes: &[f64],
+    on_surface: &[bool],
+) -> Residuals {
+    let n = rows.len();
+    let mut c = vec![DVec3::ZERO; n];
+    let mut ssum = vec![0.0; n];
+    let mut f = vec![Sym::ZERO; n];
+    let mut df = vec![Sym::ZERO; n];
+    for (k, &(i, j)) in ends.iter().enumerate() {
+        let (nk, s) = (normals[k], areas[k]);
+        c[i] += s * nk;
+        c[j] -= s * nk;
+        ssum[i] += s;
+        ssum[j] += s;
+        let o = Sym::sym_outer(nk, nk);
+        f[i] = f[i].add(&o.scale(s * q[k].0));
+        f[j] = f[j].add(&o.scale(s * q[k].1));
+        let ds = s - reference[k];
+        df[i] = df[i].add(&o.scale(ds * q[k].0));
+        df[j] = df[j].add(&o.scale(ds * q[k].1));
+    }
+    let mut out = Residuals {
+        closure_max: 0.0,
+        fabric_rms: 0.0,
+        fabric_max: 0.0,
+        interior_max: 0.0,
+    };
+    let mut count = 0usize;
+    for i in 0..n {
+        let er = &rows[i];
+        let cl: f64 = er
+            .closure
+            .iter()
+            .map(|t| t.dot(c[i]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        if ssum[i] > 0.0 {
+            out.closure_max = out.closure_max.max(cl / ssum[i]);
+        }
+        if on_surface[i] {
+            let target = er.fabric_target.unwrap_or(f[i]);
+            let d = target.add(&f[i].scale(-1.0));
+            let m: f64 = er
+                .soft
+                .iter()
+                .map(|g| sym_ddot(g, &d).powi(2))
+                .sum::<f64>()
+                .sqrt()
+                / volumes[i];
+            out.fabric_rms += m * m;
+            out.fabric_max = out.fabric_max.max(m);
+            count += 1;
+        } else {
+            out.interior_max = out
+                .interior_max
+                .max(sym_ddot(&df[i], &df[i]).sqrt() / volumes[i]);
+        }
+    }
+    out.fabric_rms = (out.fabric_rms / count.max(1) as f64).sqrt();
+    out
 }
 
 #[cfg(test)]

@@ -72,21 +72,17 @@ fn free_bar_speed(lattice: Lattice, jitter: f64, nu: f64, width: f64, aspect: f6
     }
 }
 
-/// The free surfaces of an fcc bar with {100} faces are soft (the surface
-/// elements lack four of their twelve bonds, two of which carry axial load):
-/// the bar speed is low by about 0.4 d/W (measured: 5% at W = 10 d, 3% at
-/// 14 d), so the fcc bars are 28 elements across. Simple cubic {100} faces
-/// lack only the bond normal to them. The aspect ratio keeps the
-/// Rayleigh–Love dispersion of the mode below 0.3%.
+/// The fundamental mode of a free bar 12 elements across. Before the
+/// surface correction of the carved geometry (docs/model.md, "Free
+/// surfaces") the {100} faces of fcc bars were soft (bar speed low by about
+/// 0.4 d/W: 5% at W = 10 d), and this test needed fcc bars 28 elements
+/// across. The aspect ratio keeps the Rayleigh–Love dispersion of the mode
+/// below 0.3%.
 #[test]
 fn t4_bar_wave_in_a_thin_free_bar() {
     for (lat, jit) in PACKINGS {
         let nu = 0.25;
-        let (width, aspect) = if lat == Lattice::SimpleCubic {
-            (14.0, 12.0)
-        } else {
-            (28.0, 8.0)
-        };
+        let (width, aspect) = (12.0, 12.0);
         let c = free_bar_speed(lat, jit, nu, width * D, aspect);
         let want = material(nu).bar_wave_speed();
         assert!(
