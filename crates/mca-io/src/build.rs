@@ -555,7 +555,7 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
                 let mut notes = Vec::new();
                 if rate.scaled() {
                     notes.push(format!(
-                        "{} is too slow to simulate directly: it runs at {} (loading to the estimated failure strain {:.2e} spans {:.0} wave transits, so inertia is negligible) with the kinetic times multiplied by {:.3e}, none below the lesser of itself and one wave transit",
+                        "{} is too slow to simulate directly: it runs at {} (loading to the estimated failure strain {:.2e} spans {:.0} wave transits, so inertia is negligible) with the kinetic times multiplied by {:.3e}, none below the lesser of itself and two wave transits",
                         crate::units::format_quantity(req, Dim::Rate),
                         crate::units::format_quantity(rate.simulated, Dim::Rate),
                         est,
@@ -576,7 +576,7 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
                             *law = TimeLaw::Constant(t1);
                             let q = |v: f64| crate::units::format_quantity(v, Dim::Time);
                             notes.push(if t1 == t0 {
-                                format!("{name} {} kept: it is shorter than a wave transit ({}), so it shapes the crack dynamics and its effect at the simulated rate is below 1/{:.0}", q(t0), q(transit), rate.transits)
+                                format!("{name} {} kept: it is shorter than two wave transits ({}), so it shapes the crack dynamics and its effect at the simulated rate is below 2/{:.0}", q(t0), q(mca_lab::protocol::KEEP_TRANSITS * transit), rate.transits)
                             } else {
                                 format!("{name} {} scaled to {}", q(t0), q(t1))
                             });

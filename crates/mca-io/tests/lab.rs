@@ -130,8 +130,8 @@ fn peak_strength_is_rate_independent_in_the_quasi_static_band() {
 #[test]
 fn time_scaling_agrees_with_a_direct_run() {
     // An incubation time of about five wave transits: at a third of the
-    // quasi-static rate the scaled run (at the quasi-static rate, t_inc/3)
-    // and the direct run must agree.
+    // quasi-static rate the scaled run (at the quasi-static rate, t_inc/3
+    // raised to two transits) and the direct run must agree.
     let kin = "[material.kinetics]\nincubation_time = \"50 us\"";
     let scaled = tension_2d(kin, "strain_rate = 1.0");
     let direct = tension_2d(kin, "strain_rate = 1.0\ntime_scaling = false");
@@ -149,7 +149,10 @@ fn time_scaling_agrees_with_a_direct_run() {
         .unwrap()
         .incubation_time
         .min_time();
-    assert!((t_inc - 50e-6 / 3.0).abs() < 1e-12, "{t_inc}");
+    // Scaled to a third, but not below two transits.
+    let want = (50e-6_f64 / 3.0).max(2.0 * ts.transit_time);
+    assert!(want > 50e-6_f64 / 3.0);
+    assert!((t_inc - want).abs() < 1e-15, "{t_inc} vs {want}");
     assert!(
         rel(peak(&s), peak(&d)) < 0.02,
         "scaled {} vs direct {}",
@@ -177,8 +180,9 @@ frames = 0
 "#
         )
     };
-    // 2D: a hexagonal rectangle 20 × 40; 3D: a simple-cubic box
-    // 10 × 10 × 20 (fcc free faces are softer, docs/model.md).
+    // 2D: a hexagonal rectangle 20 × 40; 3D: an fcc box 10 × 10 × 20 and
+    // a jittered-fcc cylinder 10 across (their free faces read right with
+    // the surface correction, docs/model.md).
     for (text, what) in [
         (
             elastic(
@@ -190,9 +194,16 @@ frames = 0
         (
             elastic(
                 "",
-                "[specimen]\nshape = \"box\"\nsize = [\"10 mm\", \"10 mm\", \"20 mm\"]\nelement_size = \"1 mm\"\npacking = \"simple-cubic\"",
+                "[specimen]\nshape = \"box\"\nsize = [\"10 mm\", \"10 mm\", \"20 mm\"]\nelement_size = \"1 mm\"\npacking = \"fcc\"",
             ),
-            "3D simple cubic",
+            "3D fcc box",
+        ),
+        (
+            elastic(
+                "",
+                "[specimen]\nshape = \"cylinder\"\ndiameter = \"10 mm\"\nlength = \"20 mm\"\nelement_size = \"1 mm\"\npacking = \"jittered-fcc\"",
+            ),
+            "3D jittered-fcc cylinder",
         ),
     ] {
         let (o, _) = run_at(&text, None);

@@ -166,20 +166,24 @@ pub fn plan_rate(
     }
 }
 
-/// A kinetic time at a scaled rate: t·scale, but not below min(t, T) with
-/// T one wave transit of the specimen.
+/// Transits of the specimen below which a kinetic time is not scaled.
+pub const KEEP_TRANSITS: f64 = 2.0;
+
+/// A kinetic time at a scaled rate: t·scale, but not below
+/// min(t, [`KEEP_TRANSITS`] · T) with T one wave transit of the specimen.
 ///
 /// Scaling keeps ε̇·t, which is what the homogeneous response depends on
 /// (K-DIF1, K-DIF2). But the times also act on the fracture cascade, whose
-/// own time scale (a wave crossing an element, d/c) is not scaled: a
+/// own time scale (a wave crossing an element, d/c) is not scaled. A
 /// sandstone cylinder run at 1 1/s directly with t_br = 0.6 µs peaked 12%
-/// above the same run with t_br scaled to 0. A time shorter than a transit
-/// is therefore kept: at a rate where loading to failure spans N transits
-/// its homogeneous effect is below t/(N T) ≤ 1/N. A longer time is scaled
-/// down to no less than a transit, where its filtering of the cascade has
-/// saturated.
+/// above the same run with t_br scaled to 0; a plane-strain tension
+/// specimen at a fixed slow rate peaks 6.5%, 9.1%, 10.2% and 12.4% above its
+/// t_inc = 0 strength with t_inc = 0.5, 1, 1.6 and 5 transits. So a time is
+/// scaled no further than two transits, which the loading at the
+/// quasi-static rate (N transits to failure) sees as a homogeneous effect of
+/// at most 2/N, and a shorter time is kept.
 pub fn scaled_time(t: f64, scale: f64, transit_time: f64) -> f64 {
-    (t * scale).max(t.min(transit_time))
+    (t * scale).max(t.min(KEEP_TRANSITS * transit_time))
 }
 
 /// Fewer transits than this before failure and the specimen is not in
