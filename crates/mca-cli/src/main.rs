@@ -47,6 +47,28 @@ enum Command {
         /// fewer run faster, more resolve the fracture better).
         #[arg(long)]
         resolution: Option<f64>,
+        /// Write a checkpoint and stop at this step, as if interrupted (for
+        /// tests of `mca resume`).
+        #[arg(long, hide = true)]
+        stop_at_step: Option<u64>,
+        /// Run even if the memory estimate exceeds 80% of this machine's.
+        #[arg(long)]
+        allow_large_memory: bool,
+    },
+    /// Continue an interrupted run from its checkpoint.
+    Resume {
+        /// The run's output directory (holding checkpoint.mca).
+        dir: PathBuf,
+        /// Worker threads [default: all cores].
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Checkpoint and stop again at this step (for tests).
+        #[arg(long, hide = true)]
+        stop_at_step: Option<u64>,
+        /// As for `mca run`: accept the scenario's time-step factor above
+        /// the stability limit.
+        #[arg(long)]
+        allow_unstable: bool,
     },
     /// Validate a scenario and print what a run of it would be.
     Check {
@@ -116,8 +138,17 @@ fn failed(message: impl Into<String>) -> Fail {
     }
 }
 
+/// Set by SIGINT or SIGTERM: the run checkpoints and stops.
+static STOP: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Exit status of a run stopped by a signal after its checkpoint.
+const INTERRUPTED: u8 = 130;
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // A second signal while the checkpoint is written is ignored; the
+    // handler only sets the flag.
+    let _ = ctrlc::set_handler(|| STOP.store(true, std::sync::atomic::Ordering::SeqCst));
     let result = match cli.command {
         Command::Run {
             scenario,
@@ -126,7 +157,27 @@ fn main() -> ExitCode {
             force,
             allow_unstable,
             resolution,
-        } => run(&scenario, out, threads, force, allow_unstable, resolution),
+            stop_at_step,
+            allow_large_memory,
+        } => run(
+            &scenario,
+            out,
+            threads,
+            force,
+            mca_io::build::Options {
+                allow_unstable,
+                resolution,
+                allow_large_memory,
+                ..Default::default()
+            },
+            stop_at_step,
+        ),
+        Command::Resume {
+            dir,
+            threads,
+            stop_at_step,
+            allow_unstable,
+        } => resume(&dir, threads, stop_at_step, allow_unstable),
         Command::Check {
             scenario,
             rates,
@@ -212,16 +263,11 @@ fn run(
     out: Option<PathBuf>,
     threads: Option<usize>,
     force: bool,
-    allow_unstable: bool,
-    resolution: Option<f64>,
+    options: mca_io::build::Options,
+    stop_at_step: Option<u64>,
 ) -> Result<(), Fail> {
     let threads = threads_or_default(threads)?;
-    let resolution = check_resolution(resolution)?;
-    let options = mca_io::build::Options {
-        allow_unstable,
-        resolution,
-        ..Default::default()
-    };
+    check_resolution(options.resolution)?;
     let built =
         mca_io::build::build_file_with(scenario, options).map_err(|e| bad_input(e.to_string()))?;
     let dir = out.unwrap_or_else(|| default_out(scenario));
@@ -231,7 +277,33 @@ fn run(
             eprintln!("note: {n}");
         }
     }
+    execute_and_report(
+        built,
+        &scenario.display().to_string(),
+        &dir,
+        threads,
+        None,
+        stop_at_step,
+    )
+}
+
+/// Run (or continue) a job with a progress bar, checkpoints and the
+/// signal flag, and report how it ended.
+fn execute_and_report(
+    built: mca_io::build::Built,
+    scenario: &str,
+    dir: &Path,
+    threads: usize,
+    resume: Option<mca_io::job::Resume>,
+    stop_at_step: Option<u64>,
+) -> Result<(), Fail> {
     let n_steps = built.plan.n_steps;
+    let control = mca_lab::Control {
+        every_steps: built.checkpoint_every,
+        every_seconds: Some(60.0 * built.checkpoint_minutes),
+        stop: Some(&STOP),
+        stop_at_step,
+    };
     let bar = if std::io::stderr().is_terminal() {
         let b = ProgressBar::new(n_steps);
         b.set_style(
@@ -240,6 +312,7 @@ fn run(
             )
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
         );
+        b.set_position(built.plan.sim.steps);
         Some(b)
     } else {
         None
@@ -248,17 +321,32 @@ fn run(
         let f: Box<dyn FnMut(u64, u64) + Send> = Box::new(move |s, _| b.set_position(s));
         f
     });
-    let result = mca_io::job::execute(
-        built,
-        &scenario.display().to_string(),
-        &dir,
-        threads,
-        progress,
-    );
+    let result =
+        mca_io::job::execute_with(built, scenario, dir, threads, progress, resume, &control);
     if let Some(b) = bar {
         b.finish_and_clear();
     }
-    let r = result.map_err(|e| failed(e.to_string()))?;
+    let r = result.map_err(|e| match e {
+        mca_io::job::JobError::Fault(m) if dir.join(mca_io::checkpoint::FILE).exists() => {
+            failed(format!(
+                "{m}; the last good checkpoint is {} (try a smaller run.time_step_factor)",
+                dir.join(mca_io::checkpoint::FILE).display()
+            ))
+        }
+        e => failed(e.to_string()),
+    })?;
+    if r.outcome.interrupted {
+        eprintln!(
+            "{}; checkpoint written to {}; continue with: mca resume {}",
+            r.outcome.stop_reason,
+            dir.join(mca_io::checkpoint::FILE).display(),
+            dir.display()
+        );
+        return Err(Fail {
+            code: INTERRUPTED,
+            message: String::new(),
+        });
+    }
     let wall = r.outcome.wall_time.max(1e-9);
     let element_steps = r.outcome.steps as f64 * r.elements as f64;
     eprintln!(
@@ -274,6 +362,55 @@ fn run(
         eprintln!("  {k} = {v:.6e}");
     }
     Ok(())
+}
+
+fn resume(
+    dir: &Path,
+    threads: Option<usize>,
+    stop_at_step: Option<u64>,
+    allow_unstable: bool,
+) -> Result<(), Fail> {
+    let threads = threads_or_default(threads)?;
+    let path = dir.join(mca_io::checkpoint::FILE);
+    if !path.exists() {
+        let done = dir.join("summary.json").exists();
+        return Err(bad_input(format!(
+            "{}: no checkpoint there{}",
+            dir.display(),
+            if done {
+                " (the run finished: summary.json is written)"
+            } else {
+                ""
+            }
+        )));
+    }
+    let c = mca_io::checkpoint::read(&path).map_err(|e| bad_input(e.to_string()))?;
+    let resolved = dir.join("scenario.resolved.toml");
+    let options = mca_io::build::Options {
+        allow_unstable,
+        ..Default::default()
+    };
+    let mut built =
+        mca_io::build::build_file_with(&resolved, options).map_err(|e| bad_input(e.to_string()))?;
+    if built.plan.sim.elements.len() != c.sim.elements.len() {
+        return Err(bad_input(format!(
+            "{}: holds {} elements but {} builds {}; they are not of the same run",
+            path.display(),
+            c.sim.elements.len(),
+            resolved.display(),
+            built.plan.sim.elements.len()
+        )));
+    }
+    eprintln!(
+        "resuming {} at step {} of {}",
+        c.scenario, c.sim.steps, built.plan.n_steps
+    );
+    built.plan.sim = c.sim;
+    let resume = mca_io::job::Resume {
+        progress: c.progress,
+        writer: c.writer,
+    };
+    execute_and_report(built, &c.scenario, dir, threads, Some(resume), stop_at_step)
 }
 
 fn check_resolution(resolution: Option<f64>) -> Result<Option<f64>, Fail> {
@@ -545,6 +682,14 @@ fn check(scenario: &Path, rates: Option<String>, resolution: Option<f64>) -> Res
         element_steps,
         format_quantity(element_steps / (THROUGHPUT_PER_THREAD * threads), Dim::Time),
         threads
+    );
+    let gib = 1024.0 * 1024.0 * 1024.0;
+    println!(
+        "estimated memory: {:.2} GiB{}",
+        mca_io::build::memory_estimate(n) / gib,
+        mca_io::build::machine_memory()
+            .map(|m| format!(" (this machine has {:.1} GiB)", m / gib))
+            .unwrap_or_default()
     );
     println!(
         "packing: consistency F3 closure max {:.1e}, trace max {:.1e}, global max {:.1e}, deviatoric residual rms {:.3} max {:.3} (jitter {})",

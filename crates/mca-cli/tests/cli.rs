@@ -375,6 +375,155 @@ fn a_run_driven_unstable_stops_with_the_diagnostic_and_exit_1() {
         .contains("became unstable"));
     let h = std::fs::read_to_string(out.join("history.csv")).unwrap();
     assert!(h.ends_with('\n') && h.lines().count() > 2);
+    // The last good checkpoint (every 4 steps) is kept and named, and it
+    // is usable: resuming from it runs into the same instability.
+    assert!(err.contains("the last good checkpoint is"), "{err}");
+    let o = mca(&["resume", out.to_str().unwrap(), "--allow-unstable"]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("the run became unstable at step 8"),
+        "{}",
+        stderr(&o)
+    );
+}
+
+const RESUME: &str = "tests/scenarios/resume.toml";
+
+/// Every output file of a run directory, by relative path, except the
+/// summary (compared apart) and the checkpoint.
+fn outputs(dir: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
+    let mut out = std::collections::BTreeMap::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                let rel = p.strip_prefix(dir).unwrap().display().to_string();
+                if rel != "summary.json" && rel != "checkpoint.mca" {
+                    out.insert(rel, std::fs::read(&p).unwrap());
+                }
+            }
+        }
+    }
+    out
+}
+
+/// summary.json without what depends on the wall clock or the threads.
+fn summary_physics(dir: &Path) -> serde_json::Value {
+    let mut s = summary(dir);
+    for k in ["wall_time_s", "element_steps_per_s", "threads"] {
+        s.as_object_mut().unwrap().remove(k);
+    }
+    s
+}
+
+#[test]
+fn a_resumed_run_is_bit_identical_to_an_uninterrupted_one() {
+    let tmp = tempfile::tempdir().unwrap();
+    let full = tmp.path().join("full");
+    let o = mca(&["run", RESUME, "--out", full.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let want = outputs(&full);
+    assert!(want.contains_key("cracks.csv") && want.contains_key("frames/elements_000002.vtu"));
+    // Before any break, at the first break (step 157), during the
+    // fracture with breaking pairs and new contacts, and twice in one run.
+    for stops in [vec![1u64], vec![157], vec![450], vec![300, 640]] {
+        let dir = tmp.path().join(format!("stop-{stops:?}"));
+        let d = dir.to_str().unwrap();
+        let first = stops[0].to_string();
+        let o = mca(&["run", RESUME, "--out", d, "--stop-at-step", &first]);
+        assert_eq!(o.status.code(), Some(130), "{}", stderr(&o));
+        assert!(
+            stderr(&o).ends_with(&format!(
+                "interrupted at step {first}; checkpoint written to {d}/checkpoint.mca; continue with: mca resume {d}\n"
+            )),
+            "{}",
+            stderr(&o)
+        );
+        for again in &stops[1..] {
+            let o = mca(&["resume", d, "--stop-at-step", &again.to_string()]);
+            assert_eq!(o.status.code(), Some(130), "{}", stderr(&o));
+        }
+        let o = mca(&["resume", d]);
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+        let got = outputs(&dir);
+        assert_eq!(
+            got.keys().collect::<Vec<_>>(),
+            want.keys().collect::<Vec<_>>(),
+            "{stops:?}"
+        );
+        for (name, bytes) in &want {
+            assert!(got[name] == *bytes, "{stops:?}: {name} differs");
+        }
+        assert_eq!(summary_physics(&dir), summary_physics(&full), "{stops:?}");
+        assert!(
+            !dir.join("checkpoint.mca").exists(),
+            "a finished run keeps no checkpoint"
+        );
+        let o = mca(&["resume", d]);
+        assert_eq!(o.status.code(), Some(2));
+        assert_eq!(
+            stderr(&o),
+            format!(
+                "error: {d}: no checkpoint there (the run finished: summary.json is written)\n"
+            )
+        );
+    }
+}
+
+#[test]
+fn a_damaged_or_foreign_checkpoint_is_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    let d = dir.to_str().unwrap();
+    let o = mca(&["run", RESUME, "--out", d, "--stop-at-step", "300"]);
+    assert_eq!(o.status.code(), Some(130), "{}", stderr(&o));
+    let path = dir.join("checkpoint.mca");
+    let good = std::fs::read(&path).unwrap();
+    let cp = path.display();
+    let cases: Vec<(Vec<u8>, String)> = vec![
+        (
+            {
+                let mut b = good.clone();
+                let k = b.len() / 2;
+                b[k] ^= 0x10;
+                b
+            },
+            format!("error: {cp}: the checkpoint is damaged (checksum mismatch); start the run again or restore the file\n"),
+        ),
+        (
+            {
+                let mut b = good.clone();
+                b[16..20].copy_from_slice(&7u32.to_le_bytes());
+                b
+            },
+            format!("error: {cp}: checkpoint format version 7; this mca reads version 1 only (resume it with the mca that wrote it, or start the run again)\n"),
+        ),
+        (
+            good[..good.len() - 100].to_vec(),
+            format!(
+                "error: {cp}: the checkpoint is damaged ({} bytes of state where the header says {}); start the run again or restore the file\n",
+                good.len() - 136,
+                good.len() - 36
+            ),
+        ),
+        (
+            b"\x00\x01garbage".to_vec(),
+            format!("error: {cp}: is not an mca checkpoint (it does not start with the checkpoint header)\n"),
+        ),
+    ];
+    for (bytes, want) in cases {
+        std::fs::write(&path, &bytes).unwrap();
+        let o = mca(&["resume", d]);
+        assert_eq!(o.status.code(), Some(2));
+        assert_eq!(stderr(&o), want);
+    }
+    // The good one still resumes.
+    std::fs::write(&path, &good).unwrap();
+    let o = mca(&["resume", d]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
 }
 
 const SWEEP: &str = "tests/scenarios/tension-sweep.toml";
@@ -480,4 +629,104 @@ fn sweep_writes_the_dif_curve_and_one_run_per_rate() {
         "100",
     ]);
     assert_eq!(o.status.code(), Some(2));
+}
+
+#[test]
+fn sigint_writes_a_checkpoint_and_the_run_resumes_to_the_same_end() {
+    let tmp = tempfile::tempdir().unwrap();
+    let full = tmp.path().join("full");
+    let o = mca(&[
+        "run",
+        SWEEP,
+        "--out",
+        full.to_str().unwrap(),
+        "--threads",
+        "1",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let dir = tmp.path().join("int");
+    let child = Command::new(env!("CARGO_BIN_EXE_mca"))
+        .args([
+            "run",
+            SWEEP,
+            "--out",
+            dir.to_str().unwrap(),
+            "--threads",
+            "1",
+        ])
+        .current_dir(root())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Interrupt once the run is under way.
+    let history = dir.join("history.csv");
+    let t0 = std::time::Instant::now();
+    while std::fs::metadata(&history).map(|m| m.len()).unwrap_or(0) < 4096 {
+        assert!(t0.elapsed().as_secs() < 60, "the run did not start");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let kill = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let o = child.wait_with_output().unwrap();
+    if o.status.code() == Some(0) {
+        // The run ended before the signal arrived: nothing to resume.
+        return;
+    }
+    assert_eq!(o.status.code(), Some(130), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("continue with: mca resume"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(dir.join("checkpoint.mca").exists());
+    assert!(!dir.join("summary.json").exists());
+    // Everything on disk is complete: the history ends with a full line.
+    let h = std::fs::read_to_string(&history).unwrap();
+    assert!(h.ends_with('\n'));
+    let o = mca(&["resume", dir.to_str().unwrap(), "--threads", "1"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let (want, got) = (outputs(&full), outputs(&dir));
+    assert_eq!(
+        got.keys().collect::<Vec<_>>(),
+        want.keys().collect::<Vec<_>>()
+    );
+    for (name, bytes) in &want {
+        assert!(got[name] == *bytes, "{name} differs");
+    }
+    assert_eq!(summary_physics(&dir), summary_physics(&full));
+}
+
+#[test]
+fn a_run_too_large_for_the_machine_is_refused_before_it_allocates() {
+    let Some(total) = mca_io::build::machine_memory() else {
+        return;
+    };
+    // 2.7e7 elements at about 3 KiB each: more than 80% of any machine
+    // below 95 GiB.
+    if total > 95.0 * 1024.0 * 1024.0 * 1024.0 {
+        return;
+    }
+    let o = mca(&["check", "tests/scenarios/huge.toml"]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = stderr(&o);
+    assert!(
+        err.starts_with("error: tests/scenarios/huge.toml:11: specimen.element_size = \"1 mm\": gives about 2.70e7 elements, which need about 77.2 GiB of memory; this machine has "),
+        "{err}"
+    );
+    assert!(
+        err.ends_with(
+            "GiB; use a larger element size, or pass --allow-large-memory to try anyway\n"
+        ),
+        "{err}"
+    );
+    let o = mca(&["check", "examples/sandstone-sweep.toml"]);
+    let out = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(
+        out.lines()
+            .any(|l| l.starts_with("estimated memory: 0.01 GiB (this machine has ")),
+        "{out}"
+    );
 }

@@ -134,6 +134,10 @@ pub struct Simulation {
     /// Contact area given to a contact found by proximity [m²] (the
     /// nominal bond area of the packing).
     pub contact_area: f64,
+    /// Positions at the last contact search (part of the state: the next
+    /// search is due when an element has moved half the skin from here).
+    #[serde(default)]
+    pub(crate) pos_at_search: Vec<DVec3>,
     #[serde(skip)]
     pub(crate) ws: Workspace,
 }
@@ -256,6 +260,7 @@ impl Simulation {
             contact_detection: false,
             skin: 0.1 * d,
             contact_area: specimen.spec.lattice.nominal_area(d, specimen.cell.z),
+            pos_at_search: Vec::new(),
             ws: Workspace::default(),
         };
         sim.contact_detection = sim.materials.iter().any(|m| m.fracture.is_some());

@@ -113,8 +113,6 @@ pub struct Workspace {
     pub timers: StageTimers,
     /// Cell list of the contact search.
     cells: crate::geometry::cells::CellList,
-    /// Positions at the last contact search.
-    pos_at_search: Vec<DVec3>,
     /// Whether any material is plastic.
     has_plasticity: bool,
     /// Whether any material can fracture.
@@ -409,10 +407,10 @@ impl Simulation {
     fn update_contacts(&mut self) {
         let e = &self.elements;
         let half = 0.5 * self.skin;
-        let moved = self.ws.pos_at_search.len() != e.len()
+        let moved = self.pos_at_search.len() != e.len()
             || e.pos
                 .par_iter()
-                .zip(self.ws.pos_at_search.par_iter())
+                .zip(self.pos_at_search.par_iter())
                 .any(|(a, b)| (*a - *b).length_squared() > half * half);
         if !moved || e.pos.par_iter().any(|x| !x.is_finite()) {
             return;
@@ -473,7 +471,7 @@ impl Simulation {
             .iter()
             .filter(|s| **s == PairState::Contact)
             .count() as u64;
-        self.ws.pos_at_search = self.elements.pos.clone();
+        self.pos_at_search = self.elements.pos.clone();
         if dropped > 0 || !new_pairs.is_empty() {
             self.refresh();
         }
@@ -1113,6 +1111,11 @@ impl Simulation {
         p.q_i[k] *= scale;
         p.q_j[k] *= scale;
         self.ws.inv_den[k] = 1.0 / (ci.g * p.q_j[k] + cj.g * p.q_i[k]);
+        // The side weights S q/r⁰ as `Workspace::rebuild` computes them, so
+        // that a rebuilt workspace (a resumed run) holds the same bits.
+        let r0 = p.q_i[k] + p.q_j[k];
+        self.ws.w_i[k] = p.area[k] * p.q_i[k] / r0;
+        self.ws.w_j[k] = p.area[k] * p.q_j[k] / r0;
         p.sigma_i[k] = sig;
         p.sigma_j[k] = sig;
         let mu = 0.5 * (ci.friction + cj.friction);

@@ -40,7 +40,15 @@ pub struct Built {
     pub length: f64,
     /// The standard test, if the scenario has a `[test]`.
     pub test: Option<crate::protocol::TestSetup>,
+    /// Checkpoint every this many steps (`output.checkpoint_every`).
+    pub checkpoint_every: Option<u64>,
+    /// Checkpoint every this many minutes (`output.checkpoint_minutes`,
+    /// default [`DEFAULT_CHECKPOINT_MINUTES`]).
+    pub checkpoint_minutes: f64,
 }
+
+/// Default wall time between checkpoints [min].
+pub const DEFAULT_CHECKPOINT_MINUTES: f64 = 10.0;
 
 fn axis_of(c: &mut Checker, s: &Spanned<String>, key: &str) -> Option<Axis> {
     c.choice(s, key, &["x", "y", "z"]).map(|a| match a {
@@ -94,6 +102,23 @@ fn vector(c: &mut Checker, v: &Spanned<Vec<Quantity>>, key: &str, dim: Dim) -> O
     ok.then_some(out)
 }
 
+const GIB: f64 = 1024.0 * 1024.0 * 1024.0;
+
+/// Peak memory of a run of `elements` elements [bytes]: 2.3 KiB per element
+/// measured at 10⁶ elements (BENCHMARKS.md, the build of the packing
+/// included), plus room for the kinetic and contact state.
+pub fn memory_estimate(elements: f64) -> f64 {
+    elements * 3.0 * 1024.0
+}
+
+/// Physical memory of this machine [bytes] (Linux; None elsewhere).
+pub fn machine_memory() -> Option<f64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemTotal:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024.0)
+}
+
 /// Choices that relax validation.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Options {
@@ -102,6 +127,8 @@ pub struct Options {
     pub allow_unstable: bool,
     /// A lower cap on the number of elements than [`MAX_ELEMENTS`].
     pub max_elements: Option<f64>,
+    /// Run even if the memory estimate exceeds 80% of the machine's.
+    pub allow_large_memory: bool,
     /// The strain rate of a `[test]`, instead of the file's [1/s].
     pub strain_rate: Option<f64>,
     /// Elements across the specimen's width, instead of the element size.
@@ -396,6 +423,20 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
                 s.element_size.get_ref().to_string(),
                 format!("gives about {count:.2e} elements; at most {max:.0e} are allowed"),
             );
+        } else if let Some(total) = machine_memory() {
+            let need = memory_estimate(count);
+            if need > 0.8 * total && !options.allow_large_memory {
+                c.bad_value(
+                    s.element_size.span(),
+                    "specimen.element_size",
+                    s.element_size.get_ref().to_string(),
+                    format!(
+                        "gives about {count:.2e} elements, which need about {:.1} GiB of memory; this machine has {:.1} GiB; use a larger element size, or pass --allow-large-memory to try anyway",
+                        need / GIB,
+                        total / GIB
+                    ),
+                );
+            }
         }
     }
 
@@ -474,6 +515,26 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
             );
         }
     }
+    if let Some(h) = &sf.output.checkpoint_every {
+        if *h.get_ref() < 1 {
+            c.bad_value(
+                h.span(),
+                "output.checkpoint_every",
+                h.get_ref().to_string(),
+                "must be a positive number of steps".into(),
+            );
+        }
+    }
+    let checkpoint_minutes = c
+        .optional(
+            &sf.output.checkpoint_minutes,
+            "output.checkpoint_minutes",
+            Dim::Dimensionless,
+            DEFAULT_CHECKPOINT_MINUTES,
+            |v| v > 0.0,
+            "must be a positive number of minutes",
+        )
+        .unwrap_or(DEFAULT_CHECKPOINT_MINUTES);
     if let Some(h) = &sf.output.history_every {
         if *h.get_ref() < 1 {
             c.bad_value(
@@ -1194,6 +1255,7 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
                 t.rates = Some(sp(p.rates.iter().map(|r| num(*r)).collect()));
             }
         }
+        sf.output.checkpoint_minutes = Some(sp(num(checkpoint_minutes)));
         sf.output.frames = Some(sp(frames));
         sf.output.history_every = Some(sp(every as i64));
         sf.output.pairs = Some(sf.output.pairs.unwrap_or(true));
@@ -1240,6 +1302,12 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
         material,
         length,
         test: test_setup,
+        checkpoint_every: sf
+            .output
+            .checkpoint_every
+            .as_ref()
+            .map(|v| (*v.get_ref()).max(1) as u64),
+        checkpoint_minutes,
     })
 }
 

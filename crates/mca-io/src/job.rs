@@ -56,6 +56,13 @@ impl Observer for Keep<'_> {
     fn progress(&mut self, step: u64, n_steps: u64) {
         self.writer.progress(step, n_steps)
     }
+    fn checkpoint(
+        &mut self,
+        sim: &Simulation,
+        progress: &mca_lab::Progress,
+    ) -> std::io::Result<()> {
+        self.writer.checkpoint(sim, progress)
+    }
 }
 
 /// Run `built` on `threads` threads into `dir` (which must exist and hold
@@ -67,36 +74,96 @@ pub fn execute(
     threads: usize,
     progress: Option<Box<dyn FnMut(u64, u64) + Send>>,
 ) -> Result<JobResult, JobError> {
-    let io = |what: &str, e: std::io::Error| JobError::Io(format!("{what}: {e}"));
-    crate::atomic::write_atomic(
-        &dir.join("scenario.resolved.toml"),
-        built.resolved.as_bytes(),
+    execute_with(
+        built,
+        scenario,
+        dir,
+        threads,
+        progress,
+        None,
+        &mca_lab::Control::default(),
     )
-    .map_err(|e| io("cannot write the resolved scenario", e))?;
+}
+
+/// Where a resumed run starts: the loop state and the outputs' cursors of
+/// its checkpoint (the simulation is already in the plan).
+pub struct Resume {
+    /// The loop state.
+    pub progress: mca_lab::Progress,
+    /// The outputs' state.
+    pub writer: crate::checkpoint::WriterState,
+}
+
+/// [`execute`], or continue a checkpointed run (`resume`), checkpointing
+/// as `control` says. An interrupted run returns with
+/// `outcome.interrupted` set, its checkpoint written and no summary; a run
+/// that ends removes its checkpoint, one that faults keeps the last.
+pub fn execute_with(
+    built: Built,
+    scenario: &str,
+    dir: &Path,
+    threads: usize,
+    progress: Option<Box<dyn FnMut(u64, u64) + Send>>,
+    resume: Option<Resume>,
+    control: &mca_lab::Control,
+) -> Result<JobResult, JobError> {
+    let io = |what: &str, e: std::io::Error| JobError::Io(format!("{what}: {e}"));
+    if resume.is_none() {
+        crate::atomic::write_atomic(
+            &dir.join("scenario.resolved.toml"),
+            built.resolved.as_bytes(),
+        )
+        .map_err(|e| io("cannot write the resolved scenario", e))?;
+    }
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .map_err(|e| JobError::Io(format!("cannot start {threads} threads: {e}")))?;
     let mut plan = built.plan;
     let fracture = plan.sim.materials.iter().any(|m| m.fracture.is_some());
-    let mut writer = RunWriter::new(
-        dir,
-        plan.pair_frames,
-        plan.sim.cell.periodic.iter().any(|p| *p),
-    )
-    .map_err(|e| io(&format!("cannot write to {}", dir.display()), e))?;
+    let cell = plan.sim.cell.periodic.iter().any(|p| *p);
+    let (writer, start, curve0) = match resume {
+        None => (
+            RunWriter::new(dir, plan.pair_frames, cell),
+            plan.start(),
+            Vec::new(),
+        ),
+        Some(r) => {
+            let curve = r
+                .progress
+                .rows
+                .iter()
+                .map(|row| (row.axial_strain, row.nominal_stress))
+                .collect();
+            (
+                RunWriter::resume(dir, plan.pair_frames, cell, &r.writer),
+                r.progress,
+                curve,
+            )
+        }
+    };
+    let mut writer = writer.map_err(|e| io(&format!("cannot write to {}", dir.display()), e))?;
     writer.on_progress = progress;
+    writer.scenario = scenario.to_string();
     let mut keep = Keep {
         writer: &mut writer,
-        curve: Vec::new(),
+        curve: curve0,
     };
     let outcome = pool
-        .install(|| plan.run(&mut keep))
+        .install(|| plan.run_from(start, &mut keep, control))
         .map_err(|e| io(&format!("writing outputs in {} failed", dir.display()), e))?;
     let curve = std::mem::take(&mut keep.curve);
     writer
         .finish(fracture)
         .map_err(|e| io(&format!("writing outputs in {} failed", dir.display()), e))?;
+    if outcome.interrupted {
+        return Ok(JobResult {
+            elements: plan.sim.elements.len(),
+            outcome,
+            summary: serde_json::Value::Null,
+            curve,
+        });
+    }
     if plan.fragments {
         write_fragments(dir, &outcome.fragments)
             .map_err(|e| io("cannot write fragments.csv", e))?;
@@ -139,6 +206,10 @@ pub fn execute(
         summary["fragment_mass_distribution"] = mass_distribution(&masses);
     }
     write_summary(dir, &summary).map_err(|e| io("cannot write summary.json", e))?;
+    let checkpoint = dir.join(crate::checkpoint::FILE);
+    if outcome.fault.is_none() && checkpoint.exists() {
+        std::fs::remove_file(&checkpoint).map_err(|e| io("cannot remove the checkpoint", e))?;
+    }
     if let Some(f) = &outcome.fault {
         return Err(JobError::Fault(format!(
             "{f}; the outputs up to step {} are in {}",

@@ -7,6 +7,7 @@
 pub mod atomic;
 pub mod build;
 pub mod calibration_data;
+pub mod checkpoint;
 pub mod job;
 pub mod output;
 pub mod plot;

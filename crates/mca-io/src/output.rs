@@ -10,7 +10,7 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 /// Files a run writes, so that `--force` removes only these.
-pub const OUTPUT_NAMES: [&str; 8] = [
+pub const OUTPUT_NAMES: [&str; 9] = [
     "history.csv",
     "cracks.csv",
     "fragments.csv",
@@ -19,6 +19,7 @@ pub const OUTPUT_NAMES: [&str; 8] = [
     "frames",
     "summary.json",
     "scenario.resolved.toml",
+    "checkpoint.mca",
 ];
 
 /// Writes a run's outputs into a directory.
@@ -33,6 +34,8 @@ pub struct RunWriter {
     cracks: Option<BufWriter<File>>,
     /// Callback for progress: (step, n_steps).
     pub on_progress: Option<Box<dyn FnMut(u64, u64) + Send>>,
+    /// The scenario's name, kept in checkpoints.
+    pub scenario: String,
 }
 
 impl RunWriter {
@@ -50,6 +53,77 @@ impl RunWriter {
             cell,
             cracks: None,
             on_progress: None,
+            scenario: String::new(),
+        })
+    }
+
+    /// Reopen the outputs of a checkpointed run in `dir`: history.csv and
+    /// cracks.csv are cut back to where the checkpoint left them (anything
+    /// written after it is written again), the frame lists restored.
+    pub fn resume(
+        dir: &Path,
+        pair_frames: bool,
+        cell: bool,
+        state: &crate::checkpoint::WriterState,
+    ) -> std::io::Result<RunWriter> {
+        let reopen = |name: &str, len: u64| -> std::io::Result<BufWriter<File>> {
+            let f = std::fs::OpenOptions::new()
+                .read(true)
+                .write(true)
+                .open(dir.join(name))?;
+            if f.metadata()?.len() < len {
+                return Err(std::io::Error::other(format!(
+                    "{name} is shorter than the checkpoint says ({len} bytes)"
+                )));
+            }
+            f.set_len(len)?;
+            let mut f = f;
+            use std::io::Seek;
+            f.seek(std::io::SeekFrom::End(0))?;
+            Ok(BufWriter::with_capacity(1 << 16, f))
+        };
+        let history = reopen("history.csv", state.history_len)?;
+        let cracks = match state.cracks_len {
+            Some(len) => Some(reopen("cracks.csv", len)?),
+            None => {
+                let p = dir.join("cracks.csv");
+                if p.exists() {
+                    std::fs::remove_file(p)?;
+                }
+                None
+            }
+        };
+        Ok(RunWriter {
+            dir: dir.to_path_buf(),
+            history,
+            pvd: state.pvd.clone(),
+            pairs_pvd: state.pairs_pvd.clone(),
+            pair_frames,
+            header_written: state.header_written,
+            cell,
+            cracks,
+            on_progress: None,
+            scenario: String::new(),
+        })
+    }
+
+    /// Flush the files and say where they stand.
+    pub fn cursors(&mut self) -> std::io::Result<crate::checkpoint::WriterState> {
+        self.history.flush()?;
+        let history_len = self.history.get_ref().metadata()?.len();
+        let cracks_len = match self.cracks.as_mut() {
+            Some(c) => {
+                c.flush()?;
+                Some(c.get_ref().metadata()?.len())
+            }
+            None => None,
+        };
+        Ok(crate::checkpoint::WriterState {
+            header_written: self.header_written,
+            history_len,
+            cracks_len,
+            pvd: self.pvd.clone(),
+            pairs_pvd: self.pairs_pvd.clone(),
         })
     }
 
@@ -206,6 +280,15 @@ impl Observer for RunWriter {
         if let Some(f) = self.on_progress.as_mut() {
             f(step, n_steps);
         }
+    }
+
+    fn checkpoint(
+        &mut self,
+        sim: &Simulation,
+        progress: &mca_lab::Progress,
+    ) -> std::io::Result<()> {
+        let state = self.cursors()?;
+        crate::checkpoint::write(&self.dir, &self.scenario, sim, progress, &state)
     }
 }
 

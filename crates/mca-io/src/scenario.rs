@@ -317,6 +317,12 @@ pub struct OutputSection {
     /// Also write the pairs as lines.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pairs: Option<bool>,
+    /// Write a checkpoint every this many steps.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub checkpoint_every: Option<Spanned<i64>>,
+    /// Write a checkpoint every this many minutes of wall time.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub checkpoint_minutes: Option<Q>,
 }
 
 /// `wave_speed = {...}` of `[measure]`.

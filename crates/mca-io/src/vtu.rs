@@ -392,7 +392,7 @@ fn write_iter<T: LeBytes>(
 }
 
 /// One dataset of a PVD collection.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PvdEntry {
     /// Simulation time of the frame (s).
     pub time: f64,

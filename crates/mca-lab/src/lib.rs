@@ -7,5 +7,5 @@
 pub mod protocol;
 pub mod run;
 
-pub use run::{Measures, Observer, Outcome, Plan, Row, WaveProbe};
+pub use run::{Control, Measures, Observer, Outcome, Plan, Progress, Row, WaveProbe};
 pub mod calibrate;

@@ -81,7 +81,7 @@ pub struct Plan {
 }
 
 /// One row of history.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
 pub struct Row {
     /// Time [s].
     pub time: f64,
@@ -119,6 +119,54 @@ pub trait Observer {
     }
     /// Progress of the run.
     fn progress(&mut self, _step: u64, _n_steps: u64) {}
+    /// A checkpoint is due: the simulation and the loop's own state at the
+    /// top of a step, before anything of that step is written.
+    fn checkpoint(&mut self, _sim: &Simulation, _progress: &Progress) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+/// The run loop's own state between steps: with the simulation, all a
+/// resumed run needs to continue exactly as if never stopped.
+#[derive(Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
+pub struct Progress {
+    /// Initial gauge length [m].
+    pub gauge0: f64,
+    /// Next frame to write.
+    pub next_frame: u64,
+    /// History rows so far (for the fits).
+    pub rows: Vec<Row>,
+    /// Wave arrival times at the two stations.
+    pub wave_times: [Option<f64>; 2],
+    /// Station velocities at the last step.
+    pub wave_prev: [f64; 2],
+    /// Peak |stress| with its strain and time.
+    pub peak: Option<(f64, f64, f64)>,
+    /// Tensile breaks so far.
+    pub tensile: u64,
+    /// Shear breaks so far.
+    pub shear: u64,
+    /// Breaks in the central band so far.
+    pub in_band: u64,
+    /// (in band, all) breaks up to the peak.
+    pub band_at_peak: (u64, u64),
+    /// Stress and strain at the first break.
+    pub first_break: Option<(f64, f64)>,
+    /// Wall time spent before this session [s].
+    pub wall_time: f64,
+}
+
+/// When a run checkpoints, and whether it must stop.
+#[derive(Default)]
+pub struct Control<'a> {
+    /// Checkpoint every this many steps.
+    pub every_steps: Option<u64>,
+    /// Checkpoint every this many seconds of wall time.
+    pub every_seconds: Option<f64>,
+    /// Set from outside (a signal) to checkpoint and stop.
+    pub stop: Option<&'a std::sync::atomic::AtomicBool>,
+    /// Checkpoint and stop at this step (for tests of resumption).
+    pub stop_at_step: Option<u64>,
 }
 
 /// What a finished run reports.
@@ -138,6 +186,9 @@ pub struct Outcome {
     pub fragment_of: Vec<u32>,
     /// The health check's finding, if the run stopped unstable.
     pub fault: Option<mca_core::sim::Fault>,
+    /// The run was stopped from outside after writing a checkpoint; the
+    /// measurements are not taken.
+    pub interrupted: bool,
 }
 
 impl Plan {
@@ -205,10 +256,45 @@ impl Plan {
         }
     }
 
+    /// The loop state of a run not yet started.
+    pub fn start(&self) -> Progress {
+        Progress {
+            gauge0: self.gauge(&self.sim),
+            ..Default::default()
+        }
+    }
+
     /// Run to the end, feeding the observer.
     pub fn run(&mut self, obs: &mut dyn Observer) -> std::io::Result<Outcome> {
+        let p = self.start();
+        self.run_from(p, obs, &Control::default())
+    }
+
+    /// Run from `progress` (a start or a checkpoint) to the end,
+    /// checkpointing as `control` says.
+    pub fn run_from(
+        &mut self,
+        progress: Progress,
+        obs: &mut dyn Observer,
+        control: &Control,
+    ) -> std::io::Result<Outcome> {
         let start = std::time::Instant::now();
-        let gauge0 = self.gauge(&self.sim);
+        let Progress {
+            gauge0,
+            mut next_frame,
+            mut rows,
+            mut wave_times,
+            mut wave_prev,
+            mut peak,
+            mut tensile,
+            mut shear,
+            mut in_band,
+            mut band_at_peak,
+            mut first_break,
+            wall_time: wall_before,
+        } = progress;
+        let first_step = self.sim.steps;
+        let mut last_checkpoint = (self.sim.steps, std::time::Instant::now());
         let frame_at = |k: u64| -> u64 {
             if self.frames == 0 {
                 u64::MAX
@@ -216,23 +302,51 @@ impl Plan {
                 (k as f64 * self.n_steps as f64 / self.frames as f64).round() as u64
             }
         };
-        let mut next_frame = 0u64;
-        let mut rows: Vec<Row> = Vec::new();
-        let mut wave_times: [Option<f64>; 2] = [None, None];
-        let mut wave_prev = [0.0f64; 2];
         let mut stop_reason = "end of run".to_string();
-        // Peak |stress|, the strain and time at it.
-        let mut peak: Option<(f64, f64, f64)> = None;
         let can_break = self.sim.materials.iter().any(|m| m.fracture.is_some());
-        let (mut tensile, mut shear) = (0u64, 0u64);
-        let mut in_band = 0u64;
-        // (in band, all) bonds broken up to the peak.
-        let mut band_at_peak = (0u64, 0u64);
         let mut fault = None;
-        let mut first_break: Option<(f64, f64)> = None;
         loop {
             let step = self.sim.steps;
             let last = step >= self.n_steps;
+            // Checkpoint at the top of a step, before it writes anything.
+            let stop = control
+                .stop
+                .is_some_and(|s| s.load(std::sync::atomic::Ordering::Relaxed))
+                || control.stop_at_step == Some(step);
+            let due = step > first_step
+                && (control
+                    .every_steps
+                    .is_some_and(|n| step - last_checkpoint.0 >= n)
+                    || control
+                        .every_seconds
+                        .is_some_and(|s| last_checkpoint.1.elapsed().as_secs_f64() >= s));
+            if (stop || due) && !last {
+                let p = Progress {
+                    gauge0,
+                    next_frame,
+                    rows: rows.clone(),
+                    wave_times,
+                    wave_prev,
+                    peak,
+                    tensile,
+                    shear,
+                    in_band,
+                    band_at_peak,
+                    first_break,
+                    wall_time: wall_before + start.elapsed().as_secs_f64(),
+                };
+                obs.checkpoint(&self.sim, &p)?;
+                last_checkpoint = (step, std::time::Instant::now());
+                if stop {
+                    return Ok(Outcome {
+                        steps: step,
+                        wall_time: p.wall_time,
+                        stop_reason: format!("interrupted at step {step}"),
+                        interrupted: true,
+                        ..Default::default()
+                    });
+                }
+            }
             if step.is_multiple_of(self.history_every) || last {
                 let row = self.row(&self.sim, gauge0);
                 if peak.is_none_or(|(s, _, _)| row.nominal_stress.abs() > s) {
@@ -433,8 +547,9 @@ impl Plan {
         Ok(Outcome {
             fragments,
             fragment_of,
+            interrupted: false,
             steps: self.sim.steps,
-            wall_time: start.elapsed().as_secs_f64(),
+            wall_time: wall_before + start.elapsed().as_secs_f64(),
             measured,
             stop_reason,
             fault,
