@@ -730,3 +730,53 @@ fn a_run_too_large_for_the_machine_is_refused_before_it_allocates() {
         "{out}"
     );
 }
+
+#[test]
+fn a_killed_run_leaves_only_whole_lines_and_complete_frames() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("killed");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_mca"))
+        .args([
+            "run",
+            SWEEP,
+            "--out",
+            dir.to_str().unwrap(),
+            "--threads",
+            "1",
+        ])
+        .current_dir(root())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let history = dir.join("history.csv");
+    let t0 = std::time::Instant::now();
+    while std::fs::metadata(&history).map(|m| m.len()).unwrap_or(0) < 8192 {
+        assert!(t0.elapsed().as_secs() < 60, "the run did not start");
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    child.kill().unwrap(); // SIGKILL: no chance to clean up
+    child.wait().unwrap();
+    for name in ["history.csv", "cracks.csv"] {
+        let Ok(text) = std::fs::read_to_string(dir.join(name)) else {
+            continue;
+        };
+        assert!(
+            text.is_empty() || text.ends_with('\n'),
+            "{name} ends mid-line"
+        );
+        let mut lines = text.lines();
+        let n = lines.next().map(|h| h.split(',').count()).unwrap_or(0);
+        assert!(
+            lines.all(|l| l.split(',').count() == n),
+            "{name}: a short line"
+        );
+    }
+    // Frames and collections are written whole or not at all.
+    for e in std::fs::read_dir(dir.join("frames")).unwrap() {
+        let p = e.unwrap().path();
+        let name = p.file_name().unwrap().to_string_lossy().into_owned();
+        assert!(name.ends_with(".vtu"), "a temporary file is left: {name}");
+        let bytes = std::fs::read(&p).unwrap();
+        assert!(bytes.ends_with(b"</VTKFile>\n"), "{name} is incomplete");
+    }
+}

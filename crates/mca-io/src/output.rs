@@ -84,7 +84,13 @@ impl RunWriter {
         };
         let history = reopen("history.csv", state.history_len)?;
         let cracks = match state.cracks_len {
-            Some(len) => Some(reopen("cracks.csv", len)?),
+            Some(len) => {
+                let f = reopen("cracks.csv", len)?;
+                Some(BufWriter::with_capacity(
+                    1 << 20,
+                    f.into_inner().map_err(|e| e.into_error())?,
+                ))
+            }
             None => {
                 let p = dir.join("cracks.csv");
                 if p.exists() {
@@ -218,7 +224,9 @@ impl Observer for RunWriter {
             h,
             ",{:e},{:e},{:e},{:e},{:e},{:e},{:e}",
             row.kinetic, row.elastic, b.plastic, b.fracture, b.friction, b.external, balance
-        )
+        )?;
+        // One write per row: a killed run leaves whole lines only.
+        self.history.flush()
     }
 
     fn frame(&mut self, sim: &Simulation, index: u64) -> std::io::Result<()> {
@@ -245,7 +253,8 @@ impl Observer for RunWriter {
 
     fn cracks(&mut self, events: &[mca_core::state::BreakEvent]) -> std::io::Result<()> {
         if self.cracks.is_none() {
-            let mut f = BufWriter::new(File::create(self.dir.join("cracks.csv"))?);
+            let mut f =
+                BufWriter::with_capacity(1 << 20, File::create(self.dir.join("cracks.csv"))?);
             writeln!(
                 f,
                 "time_s,step,pair,i,j,x_m,y_m,z_m,mode,sigma_eq_pa,mean_stress_pa"
@@ -273,7 +282,8 @@ impl Observer for RunWriter {
                 e.mean_stress
             )?;
         }
-        Ok(())
+        // Whole lines on disk after every step that broke bonds.
+        f.flush()
     }
 
     fn progress(&mut self, step: u64, n_steps: u64) {
