@@ -146,9 +146,15 @@ const INTERRUPTED: u8 = 130;
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    // A second signal while the checkpoint is written is ignored; the
-    // handler only sets the flag.
-    let _ = ctrlc::set_handler(|| STOP.store(true, std::sync::atomic::Ordering::SeqCst));
+    // Runs catch SIGINT and SIGTERM to checkpoint and stop (a second signal
+    // while the checkpoint is written is ignored: the handler only sets the
+    // flag); the short commands keep the default behaviour.
+    if matches!(
+        cli.command,
+        Command::Run { .. } | Command::Resume { .. } | Command::Sweep { .. }
+    ) {
+        let _ = ctrlc::set_handler(|| STOP.store(true, std::sync::atomic::Ordering::SeqCst));
+    }
     let result = match cli.command {
         Command::Run {
             scenario,
@@ -894,6 +900,14 @@ fn sweep(
     std::thread::scope(|s| {
         for _ in 0..jobs {
             s.spawn(|| loop {
+                if STOP.load(Ordering::SeqCst) {
+                    // Count the runs not started as done, once.
+                    let rest = next.swap(unique.len(), Ordering::SeqCst);
+                    if rest < unique.len() {
+                        finished.fetch_add(unique.len() - rest, Ordering::SeqCst);
+                    }
+                    break;
+                }
                 let u = next.fetch_add(1, Ordering::SeqCst);
                 if u >= unique.len() {
                     break;
@@ -911,11 +925,30 @@ fn sweep(
                         let counter = done_steps[k].clone();
                         let progress: Box<dyn FnMut(u64, u64) + Send> =
                             Box::new(move |step, _| counter.store(step, Ordering::Relaxed));
-                        mca_io::job::execute(b, &name, &rdir, threads, Some(progress))
-                            .map_err(|e| e.to_string())
+                        let control = mca_lab::Control {
+                            every_steps: b.checkpoint_every,
+                            every_seconds: Some(60.0 * b.checkpoint_minutes),
+                            stop: Some(&STOP),
+                            stop_at_step: None,
+                        };
+                        mca_io::job::execute_with(
+                            b,
+                            &name,
+                            &rdir,
+                            threads,
+                            Some(progress),
+                            None,
+                            &control,
+                        )
+                        .map_err(|e| e.to_string())
                     });
                 done_steps[k].store(total_steps[k].load(Ordering::Relaxed), Ordering::Relaxed);
                 match &result {
+                    Ok(r) if r.outcome.interrupted => eprintln!(
+                        "rate {}: {} (checkpoint written)",
+                        format_quantity(rate, Dim::Rate),
+                        r.outcome.stop_reason
+                    ),
                     Ok(r) => eprintln!(
                         "rate {}: peak {} at strain {:.3e}, {} ({:.0} s)",
                         format_quantity(rate, Dim::Rate),
@@ -964,6 +997,30 @@ fn sweep(
         }
     });
     let mut results = results.into_inner().unwrap();
+    if STOP.load(Ordering::SeqCst) {
+        let stopped: Vec<String> = results
+            .iter()
+            .flatten()
+            .filter(|r| r.result.as_ref().is_ok_and(|j| j.outcome.interrupted))
+            .map(|r| format!("mca resume {}", r.dir.display()))
+            .collect();
+        eprintln!(
+            "sweep interrupted: dif.csv is not written; the finished rates are in {}{}",
+            dir.display(),
+            if stopped.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    "; the runs in progress wrote checkpoints, continue them with: {}",
+                    stopped.join("; ")
+                )
+            }
+        );
+        return Err(Fail {
+            code: INTERRUPTED,
+            message: String::new(),
+        });
+    }
     for k in 0..rates.len() {
         let Some(j) = same_as[k] else { continue };
         let built = builds[k].lock().unwrap().take();
