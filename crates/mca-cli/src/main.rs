@@ -834,7 +834,7 @@ fn sweep(
     }
     drop(first);
     let dir = out.unwrap_or_else(|| default_out(scenario));
-    prepare_sweep_dir(&dir, &rates, force)?;
+    prepare_sweep_dir(&dir, force)?;
     for &r in &rates {
         for line in describe_rate(&test, r) {
             eprintln!("{line}");
@@ -1092,7 +1092,7 @@ fn copy_dir(from: &Path, to: &Path) -> std::io::Result<()> {
 
 /// Make the sweep directory ready: refuse to mix with earlier results
 /// unless `force`, which removes only what a sweep writes.
-fn prepare_sweep_dir(dir: &Path, rates: &[f64], force: bool) -> Result<(), Fail> {
+fn prepare_sweep_dir(dir: &Path, force: bool) -> Result<(), Fail> {
     if dir.exists() {
         if !dir.is_dir() {
             return Err(bad_input(format!(
@@ -1132,7 +1132,6 @@ fn prepare_sweep_dir(dir: &Path, rates: &[f64], force: bool) -> Result<(), Fail>
             }
         }
     }
-    let _ = rates;
     std::fs::create_dir_all(dir)
         .map_err(|e| failed(format!("cannot create {}: {e}", dir.display())))
 }
