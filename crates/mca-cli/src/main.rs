@@ -841,38 +841,15 @@ fn sweep(
         }
     }
     let cores = threads_or_default(None)?;
-    // Build every rate first: rates that resolve to the same simulation
-    // (slow rates run at the quasi-static rate with the same kept or
-    // floored times) are run once and their results copied.
-    let builds: Vec<Result<mca_io::build::Built, String>> = rates
-        .iter()
-        .map(|r| build(Some(*r)).map_err(|f| f.message))
-        .collect();
-    let key = |b: &mca_io::build::Built| {
-        format!(
-            "{:e}|{:e}|{}|{:?}",
-            b.test.as_ref().map(|t| t.rate.simulated).unwrap_or(0.0),
-            b.plan.sim.dt,
-            b.plan.n_steps,
-            b.plan
-                .sim
-                .materials
-                .iter()
-                .map(|m| m.kinetics.clone())
-                .collect::<Vec<_>>()
-        )
-    };
-    let keys: Vec<Option<String>> = builds.iter().map(|b| b.as_ref().ok().map(key)).collect();
+    // Rates that resolve to the same simulation (slow rates run at the
+    // quasi-static rate with the same kept or floored times) are run once
+    // and their results copied. Each run is built when it starts, so that
+    // only the runs in progress are in memory.
+    let keys: Vec<String> = rates.iter().map(|r| test.run_key(*r)).collect();
     let same_as: Vec<Option<usize>> = (0..rates.len())
-        .map(|k| {
-            keys[k]
-                .as_ref()
-                .and_then(|kk| (0..k).find(|&j| keys[j].as_ref() == Some(kk)))
-        })
+        .map(|k| (0..k).find(|&j| keys[j] == keys[k]))
         .collect();
     let unique: Vec<usize> = (0..rates.len()).filter(|&k| same_as[k].is_none()).collect();
-    let builds: Vec<Mutex<Option<Result<mca_io::build::Built, String>>>> =
-        builds.into_iter().map(|b| Mutex::new(Some(b))).collect();
     let jobs = match jobs {
         Some(0) => return Err(bad_input("--jobs 0: must be at least 1")),
         Some(j) => j,
@@ -915,33 +892,30 @@ fn sweep(
                 let k = unique[u];
                 let rate = rates[k];
                 let rdir = dir.join(rate_dir_name(rate));
-                let built = builds[k].lock().unwrap().take();
-                let result = built
-                    .unwrap_or_else(|| Err("not built".into()))
-                    .and_then(|b| {
-                        std::fs::create_dir_all(&rdir)
-                            .map_err(|e| format!("cannot create {}: {e}", rdir.display()))?;
-                        total_steps[k].store(b.plan.n_steps, Ordering::Relaxed);
-                        let counter = done_steps[k].clone();
-                        let progress: Box<dyn FnMut(u64, u64) + Send> =
-                            Box::new(move |step, _| counter.store(step, Ordering::Relaxed));
-                        let control = mca_lab::Control {
-                            every_steps: b.checkpoint_every,
-                            every_seconds: Some(60.0 * b.checkpoint_minutes),
-                            stop: Some(&STOP),
-                            stop_at_step: None,
-                        };
-                        mca_io::job::execute_with(
-                            b,
-                            &name,
-                            &rdir,
-                            threads,
-                            Some(progress),
-                            None,
-                            &control,
-                        )
-                        .map_err(|e| e.to_string())
-                    });
+                let result = build(Some(rate)).map_err(|f| f.message).and_then(|b| {
+                    std::fs::create_dir_all(&rdir)
+                        .map_err(|e| format!("cannot create {}: {e}", rdir.display()))?;
+                    total_steps[k].store(b.plan.n_steps, Ordering::Relaxed);
+                    let counter = done_steps[k].clone();
+                    let progress: Box<dyn FnMut(u64, u64) + Send> =
+                        Box::new(move |step, _| counter.store(step, Ordering::Relaxed));
+                    let control = mca_lab::Control {
+                        every_steps: b.checkpoint_every,
+                        every_seconds: Some(60.0 * b.checkpoint_minutes),
+                        stop: Some(&STOP),
+                        stop_at_step: None,
+                    };
+                    mca_io::job::execute_with(
+                        b,
+                        &name,
+                        &rdir,
+                        threads,
+                        Some(progress),
+                        None,
+                        &control,
+                    )
+                    .map_err(|e| e.to_string())
+                });
                 done_steps[k].store(total_steps[k].load(Ordering::Relaxed), Ordering::Relaxed);
                 match &result {
                     Ok(r) if r.outcome.interrupted => eprintln!(
@@ -1023,9 +997,8 @@ fn sweep(
     }
     for k in 0..rates.len() {
         let Some(j) = same_as[k] else { continue };
-        let built = builds[k].lock().unwrap().take();
-        let copied = match (&results[j], built) {
-            (Some(src), Some(Ok(b))) => copy_run(src, rates[k], &b, &dir),
+        let copied = match (&results[j], build(Some(rates[k]))) {
+            (Some(src), Ok(b)) => copy_run(src, rates[k], &b, &dir),
             _ => None,
         };
         results[k] = copied;

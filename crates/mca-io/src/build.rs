@@ -614,6 +614,7 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
                     params.time_scaling,
                 );
                 let mut notes = Vec::new();
+                let kinetics = material.kinetics.clone();
                 if rate.scaled() {
                     notes.push(format!(
                         "{} is too slow to simulate directly: it runs at {} (loading to the estimated failure strain {:.2e} spans {:.0} wave transits, so inertia is negligible) with the kinetic times multiplied by {:.3e}, none below the lesser of itself and two wave transits",
@@ -667,6 +668,7 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
                     ramp,
                     max_strain,
                     notes,
+                    kinetics,
                 });
             }
         }

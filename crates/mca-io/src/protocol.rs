@@ -70,6 +70,40 @@ pub struct TestSetup {
     pub max_strain: f64,
     /// What was adjusted and why.
     pub notes: Vec<String>,
+    /// The material's kinetic times as given, before any scaling.
+    pub kinetics: Option<mca_core::kinetics::Kinetics>,
+}
+
+impl TestSetup {
+    /// What determines the simulation of a requested rate besides the
+    /// scenario: the simulated rate and the kinetic times it runs with.
+    /// Rates with equal keys run the same simulation.
+    pub fn run_key(&self, rate: f64) -> String {
+        let p = &self.params;
+        let plan = mca_lab::protocol::plan_rate(
+            rate,
+            self.strain_estimate,
+            self.transit_time,
+            p.min_transits,
+            p.time_scaling,
+        );
+        let times: Vec<u64> = self
+            .kinetics
+            .iter()
+            .flat_map(|k| {
+                [&k.relaxation_time, &k.incubation_time, &k.breaking_time].map(|law| {
+                    let t = law.min_time();
+                    let t = if plan.scaled() {
+                        mca_lab::protocol::scaled_time(t, plan.time_scale, self.transit_time)
+                    } else {
+                        t
+                    };
+                    t.to_bits()
+                })
+            })
+            .collect();
+        format!("{:x}|{times:?}", plan.simulated.to_bits())
+    }
 }
 
 fn axis_name(a: Axis) -> &'static str {
