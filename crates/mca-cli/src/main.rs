@@ -230,6 +230,18 @@ fn default_out(scenario: &Path) -> PathBuf {
 
 /// Make `dir` ready for a run's outputs without overwriting what a user had.
 fn prepare_dir(dir: &Path, force: bool) -> Result<(), Fail> {
+    prepare_dir_for(dir, force, "run", |name| OUTPUT_NAMES.contains(&name))
+}
+
+/// Make `dir` ready for the outputs of a `what` ("run", "sweep"): refuse a
+/// non-empty directory unless `force`, which removes only the entries
+/// `owned` says the command writes.
+fn prepare_dir_for(
+    dir: &Path,
+    force: bool,
+    what: &str,
+    owned: impl Fn(&str) -> bool,
+) -> Result<(), Fail> {
     if dir.exists() {
         if !dir.is_dir() {
             return Err(bad_input(format!(
@@ -237,27 +249,27 @@ fn prepare_dir(dir: &Path, force: bool) -> Result<(), Fail> {
                 dir.display()
             )));
         }
-        let non_empty = std::fs::read_dir(dir)
-            .map(|mut r| r.next().is_some())
-            .unwrap_or(false);
-        if non_empty && !force {
+        let entries: Vec<String> = std::fs::read_dir(dir)
+            .map(|r| {
+                r.flatten()
+                    .map(|e| e.file_name().to_string_lossy().into_owned())
+                    .collect()
+            })
+            .unwrap_or_default();
+        if !entries.is_empty() && !force {
             return Err(bad_input(format!(
-                "output directory {} exists and is not empty; pass --force to replace the results of an earlier run there, or choose another --out",
+                "output directory {} exists and is not empty; pass --force to replace the results of an earlier {what} there, or choose another --out",
                 dir.display()
             )));
         }
-        if force {
-            for name in OUTPUT_NAMES {
-                let p = dir.join(name);
-                let r = if p.is_dir() {
-                    std::fs::remove_dir_all(&p)
-                } else if p.exists() {
-                    std::fs::remove_file(&p)
-                } else {
-                    Ok(())
-                };
-                r.map_err(|e| failed(format!("cannot remove {}: {e}", p.display())))?;
-            }
+        for name in entries.iter().filter(|n| owned(n)) {
+            let p = dir.join(name);
+            let r = if p.is_dir() {
+                std::fs::remove_dir_all(&p)
+            } else {
+                std::fs::remove_file(&p)
+            };
+            r.map_err(|e| failed(format!("cannot remove {}: {e}", p.display())))?;
         }
     }
     std::fs::create_dir_all(dir)
@@ -456,46 +468,6 @@ fn parse_rates(text: &str) -> Result<Vec<f64>, Fail> {
         out.push(v);
     }
     Ok(out)
-}
-
-/// What `mca check` and `mca sweep` say of one rate.
-fn describe_rate(t: &mca_io::protocol::TestSetup, rate: f64) -> Vec<String> {
-    use mca_lab::protocol::{plan_rate, MIN_EQUILIBRIUM_TRANSITS};
-    let p = &t.params;
-    let plan = plan_rate(
-        rate,
-        t.strain_estimate,
-        t.transit_time,
-        p.min_transits,
-        p.time_scaling,
-    );
-    let q = |v: f64| format_quantity(v, Dim::Rate);
-    let mut lines = Vec::new();
-    if plan.scaled() {
-        lines.push(format!(
-            "rate {}: scaled, simulated at {} with the kinetic times ×{:.3e} (directly it would take {:.0} wave transits, more than the {:.0} that make it quasi-static)",
-            q(rate),
-            q(plan.simulated),
-            plan.time_scale,
-            t.strain_estimate / rate / t.transit_time,
-            p.min_transits
-        ));
-    } else {
-        lines.push(format!(
-            "rate {}: simulated directly ({:.1} wave transits to the estimated failure strain)",
-            q(rate),
-            plan.transits
-        ));
-    }
-    if plan.transits < MIN_EQUILIBRIUM_TRANSITS {
-        lines.push(format!(
-            "warning: at {} the specimen fails after about {:.1} wave transits (fewer than {:.0}): it cannot reach stress equilibrium, so its strength reflects its inertia",
-            q(rate),
-            plan.transits,
-            MIN_EQUILIBRIUM_TRANSITS
-        ));
-    }
-    lines
 }
 
 fn calibrate(path: &Path, out: Option<PathBuf>, force: bool) -> Result<(), Fail> {
@@ -753,7 +725,7 @@ fn check(scenario: &Path, rates: Option<String>, resolution: Option<f64>) -> Res
             }
         });
         for r in list {
-            for line in describe_rate(t, r) {
+            for line in t.describe_rate(r) {
                 println!("{line}");
             }
         }
@@ -836,7 +808,7 @@ fn sweep(
     let dir = out.unwrap_or_else(|| default_out(scenario));
     prepare_sweep_dir(&dir, force)?;
     for &r in &rates {
-        for line in describe_rate(&test, r) {
+        for line in test.describe_rate(r) {
             eprintln!("{line}");
         }
     }
@@ -1066,47 +1038,9 @@ fn copy_dir(from: &Path, to: &Path) -> std::io::Result<()> {
 /// Make the sweep directory ready: refuse to mix with earlier results
 /// unless `force`, which removes only what a sweep writes.
 fn prepare_sweep_dir(dir: &Path, force: bool) -> Result<(), Fail> {
-    if dir.exists() {
-        if !dir.is_dir() {
-            return Err(bad_input(format!(
-                "--out {}: exists and is not a directory",
-                dir.display()
-            )));
-        }
-        let non_empty = std::fs::read_dir(dir)
-            .map(|mut r| r.next().is_some())
-            .unwrap_or(false);
-        if non_empty && !force {
-            return Err(bad_input(format!(
-                "output directory {} exists and is not empty; pass --force to replace the results of an earlier sweep there, or choose another --out",
-                dir.display()
-            )));
-        }
-        if force {
-            let mut names: Vec<String> = SWEEP_NAMES.iter().map(|s| s.to_string()).collect();
-            if let Ok(rd) = std::fs::read_dir(dir) {
-                for e in rd.flatten() {
-                    let n = e.file_name().to_string_lossy().into_owned();
-                    if n.starts_with("rate_") && n.ends_with("_per_s") {
-                        names.push(n);
-                    }
-                }
-            }
-            for n in names {
-                let p = dir.join(&n);
-                let r = if p.is_dir() {
-                    std::fs::remove_dir_all(&p)
-                } else if p.exists() {
-                    std::fs::remove_file(&p)
-                } else {
-                    Ok(())
-                };
-                r.map_err(|e| failed(format!("cannot remove {}: {e}", p.display())))?;
-            }
-        }
-    }
-    std::fs::create_dir_all(dir)
-        .map_err(|e| failed(format!("cannot create {}: {e}", dir.display())))
+    prepare_dir_for(dir, force, "sweep", |name| {
+        SWEEP_NAMES.contains(&name) || name.starts_with("rate_") && name.ends_with("_per_s")
+    })
 }
 
 /// Files a sweep writes besides its rate folders.

@@ -631,6 +631,31 @@ fn sweep_writes_the_dif_curve_and_one_run_per_rate() {
     assert_eq!(o.status.code(), Some(2));
 }
 
+/// Start `mca run` of the sweep scenario into `dir` on one thread and return
+/// once its history.csv holds `bytes` bytes.
+fn spawn_run_under_way(dir: &Path, bytes: u64, stderr: std::process::Stdio) -> std::process::Child {
+    let child = Command::new(env!("CARGO_BIN_EXE_mca"))
+        .args([
+            "run",
+            SWEEP,
+            "--out",
+            dir.to_str().unwrap(),
+            "--threads",
+            "1",
+        ])
+        .current_dir(root())
+        .stderr(stderr)
+        .spawn()
+        .unwrap();
+    let history = dir.join("history.csv");
+    let t0 = std::time::Instant::now();
+    while std::fs::metadata(&history).map(|m| m.len()).unwrap_or(0) < bytes {
+        assert!(t0.elapsed().as_secs() < 60, "the run did not start");
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    child
+}
+
 #[test]
 fn sigint_writes_a_checkpoint_and_the_run_resumes_to_the_same_end() {
     let tmp = tempfile::tempdir().unwrap();
@@ -645,26 +670,8 @@ fn sigint_writes_a_checkpoint_and_the_run_resumes_to_the_same_end() {
     ]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let dir = tmp.path().join("int");
-    let child = Command::new(env!("CARGO_BIN_EXE_mca"))
-        .args([
-            "run",
-            SWEEP,
-            "--out",
-            dir.to_str().unwrap(),
-            "--threads",
-            "1",
-        ])
-        .current_dir(root())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
     // Interrupt once the run is under way.
-    let history = dir.join("history.csv");
-    let t0 = std::time::Instant::now();
-    while std::fs::metadata(&history).map(|m| m.len()).unwrap_or(0) < 4096 {
-        assert!(t0.elapsed().as_secs() < 60, "the run did not start");
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
+    let child = spawn_run_under_way(&dir, 4096, std::process::Stdio::piped());
     let kill = Command::new("kill")
         .args(["-INT", &child.id().to_string()])
         .status()
@@ -684,7 +691,7 @@ fn sigint_writes_a_checkpoint_and_the_run_resumes_to_the_same_end() {
     assert!(dir.join("checkpoint.mca").exists());
     assert!(!dir.join("summary.json").exists());
     // Everything on disk is complete: the history ends with a full line.
-    let h = std::fs::read_to_string(&history).unwrap();
+    let h = std::fs::read_to_string(dir.join("history.csv")).unwrap();
     assert!(h.ends_with('\n'));
     let o = mca(&["resume", dir.to_str().unwrap(), "--threads", "1"]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
@@ -735,25 +742,7 @@ fn a_run_too_large_for_the_machine_is_refused_before_it_allocates() {
 fn a_killed_run_leaves_only_whole_lines_and_complete_frames() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("killed");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_mca"))
-        .args([
-            "run",
-            SWEEP,
-            "--out",
-            dir.to_str().unwrap(),
-            "--threads",
-            "1",
-        ])
-        .current_dir(root())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let history = dir.join("history.csv");
-    let t0 = std::time::Instant::now();
-    while std::fs::metadata(&history).map(|m| m.len()).unwrap_or(0) < 8192 {
-        assert!(t0.elapsed().as_secs() < 60, "the run did not start");
-        std::thread::sleep(std::time::Duration::from_millis(10));
-    }
+    let mut child = spawn_run_under_way(&dir, 8192, std::process::Stdio::null());
     child.kill().unwrap(); // SIGKILL: no chance to clean up
     child.wait().unwrap();
     for name in ["history.csv", "cracks.csv"] {

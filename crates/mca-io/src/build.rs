@@ -645,14 +645,10 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
                         }
                     }
                 }
-                if rate.transits < mca_lab::protocol::MIN_EQUILIBRIUM_TRANSITS {
-                    notes.push(format!(
-                        "warning: at {} the specimen fails after about {:.1} wave transits (fewer than {:.0}): it cannot reach stress equilibrium, and its strength reflects its inertia",
-                        crate::units::format_quantity(rate.simulated, Dim::Rate),
-                        rate.transits,
-                        mca_lab::protocol::MIN_EQUILIBRIUM_TRANSITS
-                    ));
-                }
+                notes.extend(crate::protocol::inertia_warning(
+                    rate.simulated,
+                    rate.transits,
+                ));
                 let ramp = params
                     .ramp
                     .unwrap_or((10.0 * transit).min(0.2 * est / rate.simulated));

@@ -74,7 +74,52 @@ pub struct TestSetup {
     pub kinetics: Option<mca_core::kinetics::Kinetics>,
 }
 
+/// The warning for a rate at which the specimen fails after fewer than
+/// [`MIN_EQUILIBRIUM_TRANSITS`](mca_lab::protocol::MIN_EQUILIBRIUM_TRANSITS)
+/// wave transits, if it does.
+pub fn inertia_warning(rate: f64, transits: f64) -> Option<String> {
+    let min = mca_lab::protocol::MIN_EQUILIBRIUM_TRANSITS;
+    (transits < min).then(|| {
+        format!(
+            "warning: at {} the specimen fails after about {transits:.1} wave transits (fewer than {min:.0}): it cannot reach stress equilibrium, so its strength reflects its inertia",
+            crate::units::format_quantity(rate, Dim::Rate)
+        )
+    })
+}
+
 impl TestSetup {
+    /// What `mca check` and `mca sweep` say of one rate: how it runs, and
+    /// the inertia warning if it applies.
+    pub fn describe_rate(&self, rate: f64) -> Vec<String> {
+        let p = &self.params;
+        let plan = mca_lab::protocol::plan_rate(
+            rate,
+            self.strain_estimate,
+            self.transit_time,
+            p.min_transits,
+            p.time_scaling,
+        );
+        let q = |v: f64| crate::units::format_quantity(v, Dim::Rate);
+        let mut lines = vec![if plan.scaled() {
+            format!(
+                "rate {}: scaled, simulated at {} with the kinetic times ×{:.3e} (directly it would take {:.0} wave transits, more than the {:.0} that make it quasi-static)",
+                q(rate),
+                q(plan.simulated),
+                plan.time_scale,
+                self.strain_estimate / rate / self.transit_time,
+                p.min_transits
+            )
+        } else {
+            format!(
+                "rate {}: simulated directly ({:.1} wave transits to the estimated failure strain)",
+                q(rate),
+                plan.transits
+            )
+        }];
+        lines.extend(inertia_warning(rate, plan.transits));
+        lines
+    }
+
     /// What determines the simulation of a requested rate besides the
     /// scenario: the simulated rate and the kinetic times it runs with.
     /// Rates with equal keys run the same simulation.
