@@ -270,7 +270,15 @@ impl Simulation {
                 .is_some_and(|k| k.incubation_time.min_time() > 0.0)
         }) {
             let np = sim.pairs.len();
-            sim.pairs.window = vec![Default::default(); np];
+            let levels = sim
+                .materials
+                .iter()
+                .filter_map(|m| m.kinetics.as_ref())
+                .map(|k| crate::kinetics::incubation::levels(&k.incubation_time))
+                .max()
+                .unwrap_or(1);
+            sim.pairs.window_levels = levels;
+            sim.pairs.window = vec![Default::default(); np * levels];
             sim.pairs.chi_prev = vec![0.0; np];
             sim.pairs.eq_prev = vec![0.0; np];
         }

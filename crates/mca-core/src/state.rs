@@ -168,6 +168,9 @@ pub struct Pairs {
     pub chi_prev: Vec<f32>,
     /// σ_eq at the last step (with `window`) [Pa].
     pub eq_prev: Vec<f32>,
+    /// Rings per pair in `window` (1, or the levels of a stress-dependent
+    /// incubation law; `window` holds them pair after pair).
+    pub window_levels: usize,
     /// Time of nucleation of a breaking pair [s].
     pub break_t0: Vec<f64>,
     /// Normal stress at nucleation, max(σ̄, 0) [Pa].
@@ -210,7 +213,12 @@ impl Pairs {
         filter(&mut self.strength, keep);
         filter(&mut self.state, keep);
         if !self.window.is_empty() {
-            filter(&mut self.window, keep);
+            let levels = self.window_levels.max(1);
+            let mut k = 0;
+            self.window.retain(|_| {
+                k += 1;
+                keep[(k - 1) / levels]
+            });
             filter(&mut self.chi_prev, keep);
             filter(&mut self.eq_prev, keep);
         }
@@ -245,7 +253,9 @@ impl Pairs {
         self.strength.push(1.0);
         self.state.push(PairState::Bonded);
         if !self.window.is_empty() {
-            self.window.push(Default::default());
+            for _ in 0..self.window_levels.max(1) {
+                self.window.push(Default::default());
+            }
             self.chi_prev.push(0.0);
             self.eq_prev.push(0.0);
         }

@@ -25,7 +25,7 @@
 //! element then gathers its pairs' values in a fixed order through a CSR
 //! incidence list, so results are bit-identical for any number of threads.
 
-use crate::kinetics::incubation::{Window, SLOTS};
+use crate::kinetics::incubation::{self, Window};
 use crate::law::elastic::{normal_split, tangential_split, SideParams};
 use crate::material::{ElasticConstants, Material};
 use crate::math::Sym;
@@ -913,13 +913,14 @@ impl Simulation {
                     return;
                 };
                 let c = &consts[mat[k] as usize];
-                let t_rel = materials[mat[k] as usize]
+                let law = materials[mat[k] as usize]
                     .kinetics
                     .as_ref()
-                    .map(|kn| kn.relaxation_time.time(1.0))
-                    .unwrap_or(0.0);
-                let r = if t_rel > 0.0 {
-                    let (r, left) = model.relaxed_return(st, *ep, c.g, c.k, *over, dt / t_rel);
+                    .map(|kn| &kn.relaxation_time)
+                    .filter(|law| law.max_time() > 0.0);
+                let r = if let Some(law) = law {
+                    let h = |ratio: f64| dt / law.time(ratio);
+                    let (r, left) = model.relaxed_return(st, *ep, c.g, c.k, *over, h);
                     *over = left;
                     r
                 } else {
@@ -999,7 +1000,9 @@ impl Simulation {
     /// nucleation. Without an incubation time a pair nucleates when
     /// σ_eq ≥ σ_c (times its strength factor); with one, its window of
     /// max(σ_eq, 0)/σ_c is advanced and it nucleates when χ crosses 1, the
-    /// time and stress interpolated within the step (spec K2).
+    /// time and stress interpolated within the step (spec K2). With a
+    /// stress-dependent law the window's length is t_inc at the current
+    /// σ_eq/σ_c ([`incubation::advance`]; docs/model.md, "Time laws").
     fn fracture_candidates(&mut self) -> Vec<(usize, f64, f64, f64)> {
         let materials = &self.materials;
         let e = &self.elements;
@@ -1014,9 +1017,11 @@ impl Simulation {
         } else {
             (&mut scratch_w, &mut scratch_c, &mut scratch_e)
         };
+        // Rings per pair: one, or the levels of a stress-dependent law.
+        let levels = p.window_levels.max(1);
         let (pi, pj, qi, qj, state, strength) = (&p.i, &p.j, &p.q_i, &p.q_j, &p.state, &p.strength);
         let test = |k: usize,
-                    w: Option<(&mut Window, &mut f32, &mut f32)>|
+                    w: Option<(&mut [Window], &mut f32, &mut f32)>|
          -> Option<(usize, f64, f64, f64)> {
             if state[k] != PairState::Bonded {
                 return None;
@@ -1037,18 +1042,16 @@ impl Simulation {
             );
             let seq = dp.equivalent_stress(&tp);
             let sc = dp.compressive_strength * strength[k];
-            let t_inc = m
+            let law = m
                 .kinetics
                 .as_ref()
-                .map(|kn| kn.incubation_time.time(seq / sc))
-                .unwrap_or(0.0);
-            match w {
-                Some((win, chi_prev, eq_prev)) if t_inc > 0.0 => {
-                    // Trapezoid of the integrand over the step.
-                    let g = 0.5 * ((*eq_prev as f64).max(0.0) + seq.max(0.0)) / sc;
-                    win.add(g, t, dt, t_inc / SLOTS as f64);
-                    let chi = win.chi(t + dt, t_inc);
-                    let (c0, e0) = (*chi_prev as f64, *eq_prev as f64);
+                .map(|kn| &kn.incubation_time)
+                .filter(|l| l.max_time() > 0.0);
+            match (w, law) {
+                (Some((win, chi_prev, eq_prev)), Some(law)) => {
+                    let e0 = *eq_prev as f64;
+                    let chi = incubation::advance(law, win, e0, seq, sc, t, dt);
+                    let c0 = *chi_prev as f64;
                     *chi_prev = chi as f32;
                     *eq_prev = seq as f32;
                     if chi >= 1.0 {
@@ -1063,7 +1066,7 @@ impl Simulation {
         };
         if kinetic {
             (
-                windows.par_iter_mut(),
+                windows.par_chunks_mut(levels),
                 chis.par_iter_mut(),
                 eqs.par_iter_mut(),
             )

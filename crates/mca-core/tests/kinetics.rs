@@ -192,3 +192,113 @@ fn zero_times_are_exactly_the_quasi_static_models() {
     };
     assert_eq!(run(None), run(Some(kin(0.0, 0.0, 0.0))));
 }
+
+/// A jittered periodic cell with scattered bond strengths, compressed until
+/// bonds break, with every kinetic time active: the stresses and pair
+/// states at the end, bit for bit.
+fn scattered_run(kinetics: Kinetics) -> (Vec<u64>, Vec<PairState>, u64) {
+    let mut m = material(0.25);
+    m.plasticity = Some(Nikolaevsky {
+        hardening: Hardening::Linear { modulus: 5e9 },
+        ..plastic(0.3, 0.2)
+    });
+    m.fracture = Some(DruckerPrager {
+        weibull_modulus: Some(4.0),
+        seed: 11,
+        ..dp()
+    });
+    m.kinetics = Some(kinetics);
+    let spec = specimen(Lattice::Fcc, 0.05, DVec3::splat(4.3 * D), [true; 3]);
+    let n = spec.positions.len();
+    let mut s = Simulation::new(&spec, vec![m], vec![0; n], 0.15).unwrap();
+    s.cell.stress_control = [None, Some(0.0), Some(0.0)];
+    s.cell.control_time = s.dt;
+    s.cell.control_modulus = s.materials[0].p_wave_modulus();
+    s.cell.velocity_gradient = DMat3::from_diagonal(DVec3::new(-300.0, 0.0, 0.0));
+    for _ in 0..2500 {
+        s.step();
+    }
+    let bits = s
+        .elements
+        .stress
+        .iter()
+        .flat_map(|x| x.0)
+        .chain(s.elements.pos.iter().flat_map(|p| p.to_array()))
+        .map(f64::to_bits)
+        .collect();
+    (bits, s.pairs.state.clone(), s.broken_pairs as u64)
+}
+
+#[test]
+fn flat_time_tables_are_bit_identical_to_constant_times() {
+    let dt = 4.3e-8;
+    let (t_rel, t_inc, t_br) = (40.0 * dt, 400.0 * dt, 20.0 * dt);
+    let flat = |t: f64| TimeLaw::table(vec![0.5, 1.0, 2.5], vec![t, t, t]).unwrap();
+    let constant = scattered_run(kin(t_rel, t_inc, t_br));
+    let table = scattered_run(Kinetics {
+        relaxation_time: flat(t_rel),
+        incubation_time: flat(t_inc),
+        breaking_time: TimeLaw::Constant(t_br),
+    });
+    assert!(constant.2 > 0, "no bond broke");
+    assert!(constant.1.contains(&PairState::Breaking) || constant.1.contains(&PairState::Contact));
+    assert_eq!(constant.1, table.1);
+    assert_eq!(constant.2, table.2);
+    assert!(constant.0 == table.0, "stresses or positions differ");
+    // A law that is not flat changes the run.
+    let steep = scattered_run(Kinetics {
+        relaxation_time: flat(t_rel),
+        incubation_time: TimeLaw::table(vec![1.0, 1.5], vec![t_inc, 0.2 * t_inc]).unwrap(),
+        breaking_time: TimeLaw::Constant(t_br),
+    });
+    assert!(steep.0 != constant.0);
+}
+
+#[test]
+fn a_step_load_nucleates_after_the_window_at_its_stress() {
+    // t_inc falls from 4000 to 400 steps between σ_eq/σ_c = 1 and 3.
+    let dt_nominal = 4.3e-8;
+    let law = TimeLaw::table(
+        vec![1.0, 3.0],
+        vec![4000.0 * dt_nominal, 400.0 * dt_nominal],
+    )
+    .unwrap();
+    let (e_mod, st, psi) = (30e9, 4e6, 10.0);
+    for target in [1.5, 2.5] {
+        let mut m = material(0.25);
+        m.fracture = Some(dp());
+        m.kinetics = Some(Kinetics {
+            relaxation_time: TimeLaw::Constant(0.0),
+            incubation_time: law.clone(),
+            breaking_time: TimeLaw::Constant(0.0),
+        });
+        // Tension to σ = target·σ_t over 6 steps, then held.
+        let mut s = cell(m, 0.0);
+        let ramp = 6.0 * s.dt;
+        let rate = target * st / e_mod / ramp;
+        s.cell.velocity_gradient = DMat3::from_diagonal(DVec3::new(rate, 0.0, 0.0));
+        while s.time < ramp * (1.0 - 1e-9) {
+            s.step();
+            assert!(s.events.is_empty(), "nucleated during the ramp");
+        }
+        s.cell.velocity_gradient = DMat3::ZERO;
+        let ev = loop {
+            s.step();
+            if let Some(ev) = s.events.first() {
+                break ev.clone();
+            }
+            assert!(s.steps < 100_000, "no nucleation at {target}");
+        };
+        // Under the held ratio x the window spans t_inc(x), so χ = x t/t_inc(x)
+        // reaches 1 after t_inc(x)/x, counted from the ramp's middle.
+        let x = ev.sigma_eq / (psi * st);
+        assert!(rel(x, target) < 0.01, "held at {x}, aimed at {target}");
+        let want = 0.5 * ramp + law.time(x) / x;
+        assert!(
+            rel(ev.time, want) < 0.01,
+            "x {x}: nucleation at {:e} s, want {want:e} s (t_inc(x) = {:e} s)",
+            ev.time,
+            law.time(x)
+        );
+    }
+}

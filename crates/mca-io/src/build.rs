@@ -1,7 +1,9 @@
 //! From a scenario file to a ready [`Plan`]: units, validation with every
 //! problem reported, the specimen, the simulation and the measurements.
 
-use crate::scenario::{parse, Checker, Quantity, ScenarioError, ScenarioFile, VectorSection};
+use crate::scenario::{
+    parse, Checker, Quantity, ScenarioError, ScenarioFile, TimeLawSection, VectorSection,
+};
 use crate::units::Dim;
 use glam::{DMat3, DVec3};
 use mca_core::fracture::DruckerPrager;
@@ -164,22 +166,12 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
         let key = "material.kinetics";
         let nn = |v: f64| v >= 0.0;
         let what = "must not be negative";
-        let t_rel = c.optional(
-            &ks.relaxation_time,
-            &format!("{key}.relaxation_time"),
-            Dim::Time,
-            0.0,
-            nn,
-            what,
-        );
-        let t_inc = c.optional(
-            &ks.incubation_time,
-            &format!("{key}.incubation_time"),
-            Dim::Time,
-            0.0,
-            nn,
-            what,
-        );
+        let mut constant = |q: &Option<Spanned<Quantity>>, name: &str| {
+            c.optional(q, &format!("{key}.{name}"), Dim::Time, 0.0, nn, what)
+                .map(TimeLaw::Constant)
+        };
+        let t_rel = constant(&ks.relaxation_time, "relaxation_time");
+        let t_inc = constant(&ks.incubation_time, "incubation_time");
         let t_br = c.optional(
             &ks.breaking_time,
             &format!("{key}.breaking_time"),
@@ -188,9 +180,36 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
             nn,
             what,
         );
+        let law_of = |c: &mut Checker,
+                      law: &Option<Spanned<TimeLawSection>>,
+                      t: &Option<Spanned<Quantity>>,
+                      relax: bool| {
+            let Some(law) = law else {
+                return Some(None);
+            };
+            let name = if relax { "relaxation" } else { "incubation" };
+            if t.is_some() {
+                c.problem(
+                    law.span(),
+                    &format!("{key}.{name}_law"),
+                    format!("give either `{name}_time` or `{name}_law`, not both"),
+                );
+                return None;
+            }
+            let basis = LawBasis {
+                young: young?,
+                fracture: fracture.as_ref(),
+                plasticity: plasticity.as_ref(),
+                nu: nu?,
+                density: density?,
+            };
+            time_law(c, law, &format!("{key}.{name}_law"), relax, &basis).map(Some)
+        };
+        let rel_law = law_of(&mut c, &ks.relaxation_law, &ks.relaxation_time, true);
+        let inc_law = law_of(&mut c, &ks.incubation_law, &ks.incubation_time, false);
         Some(Kinetics {
-            relaxation_time: TimeLaw::Constant(t_rel?),
-            incubation_time: TimeLaw::Constant(t_inc?),
+            relaxation_time: rel_law?.unwrap_or(t_rel?),
+            incubation_time: inc_law?.unwrap_or(t_inc?),
             breaking_time: TimeLaw::Constant(t_br?),
         })
     });
@@ -630,13 +649,25 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
                             (&mut kn.incubation_time, "incubation_time"),
                             (&mut kn.breaking_time, "breaking_time"),
                         ] {
-                            let TimeLaw::Constant(t0) = *law;
-                            if t0 <= 0.0 {
+                            if law.max_time() <= 0.0 {
                                 continue;
                             }
-                            let t1 = mca_lab::protocol::scaled_time(t0, rate.time_scale, transit);
-                            *law = TimeLaw::Constant(t1);
+                            let scale = |t: f64| {
+                                mca_lab::protocol::scaled_time(t, rate.time_scale, transit)
+                            };
                             let q = |v: f64| crate::units::format_quantity(v, Dim::Time);
+                            if !law.is_constant() {
+                                let (a, b) = (law.max_time(), law.min_time());
+                                *law = law.map_times(scale);
+                                notes.push(format!(
+                                    "{name} law from {} to {} scaled to {} to {}, each time as a constant time would be",
+                                    q(a), q(b), q(law.max_time()), q(law.min_time())
+                                ));
+                                continue;
+                            }
+                            let t0 = law.max_time();
+                            let t1 = scale(t0);
+                            *law = TimeLaw::Constant(t1);
                             notes.push(if t1 == t0 {
                                 format!("{name} {} kept: it is shorter than two wave transits ({}), so it shapes the crack dynamics and its effect at the simulated rate is below 2/{:.0}", q(t0), q(mca_lab::protocol::KEEP_TRANSITS * transit), rate.transits)
                             } else {
@@ -732,11 +763,27 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
             ),
         ] {
             if t > 0.0 && dt > t / per * (1.0 + 1e-9) {
-                let q = q.as_ref().unwrap();
+                // A law's shortest time stands for the law.
+                let (span, key, value) = match (q, name, &ks.incubation_law) {
+                    (Some(q), _, _) => (
+                        q.span(),
+                        format!("material.kinetics.{name}"),
+                        q.get_ref().to_string(),
+                    ),
+                    (None, "incubation_time", Some(l)) => (
+                        l.span(),
+                        "material.kinetics.incubation_law".to_string(),
+                        format!(
+                            "(shortest time {})",
+                            crate::units::format_quantity(t, Dim::Time)
+                        ),
+                    ),
+                    _ => (0..0, format!("material.kinetics.{name}"), String::new()),
+                };
                 c.bad_value(
-                    q.span(),
-                    &format!("material.kinetics.{name}"),
-                    q.get_ref().to_string(),
+                    span,
+                    &key,
+                    value,
                     format!(
                         "is not resolved by the time step {}: it needs Δt ≤ {name}/{per:.0} = {}, {:.1} times smaller; lower run.time_step_factor to {:.3} or the element size",
                         crate::units::format_quantity(dt, Dim::Time),
@@ -1307,6 +1354,133 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
             .map(|v| (*v.get_ref()).max(1) as u64),
         checkpoint_minutes,
     })
+}
+
+/// What a time law built from a DIF table needs of the material.
+struct LawBasis<'a> {
+    young: f64,
+    nu: f64,
+    density: f64,
+    fracture: Option<&'a DruckerPrager>,
+    plasticity: Option<&'a Nikolaevsky>,
+}
+
+/// A `[material.kinetics.*_law]` section: a table of times at stress
+/// ratios, or the law built from a (strain rate, DIF) table of one mode
+/// (incubation: the fracture strengths of the mode; relaxation: its yield
+/// stress and the E_eff of K-DIF2).
+fn time_law(
+    c: &mut Checker,
+    law: &Spanned<TimeLawSection>,
+    key: &str,
+    relax: bool,
+    basis: &LawBasis,
+) -> Option<TimeLaw> {
+    let ls = law.get_ref();
+    let span = law.span();
+    match (&ls.ratio, &ls.time, &ls.mode, &ls.strain_rate, &ls.dif) {
+        (Some(ratio), Some(time), None, None, None) => {
+            let mut times = Vec::new();
+            for (k, q) in time.iter().enumerate() {
+                times.push(c.quantity(q, &format!("{key}.time[{}]", k + 1), Dim::Time));
+            }
+            let times: Option<Vec<f64>> = times.into_iter().collect();
+            match TimeLaw::table(ratio.clone(), times?) {
+                Ok(l) => Some(l),
+                Err(e) => {
+                    c.problem(span, key, e.to_string());
+                    None
+                }
+            }
+        }
+        (None, None, Some(mode), Some(rates), Some(dif)) => {
+            let mode_name = c.choice(mode, &format!("{key}.mode"), &["compression", "tension"])?;
+            let compression = mode_name == "compression";
+            if rates.len() != dif.len() {
+                c.problem(
+                    span,
+                    key,
+                    format!(
+                        "has {} strain rates but {} DIFs; give one DIF per rate",
+                        rates.len(),
+                        dif.len()
+                    ),
+                );
+                return None;
+            }
+            let mut pts = Vec::new();
+            for (k, (q, d)) in rates.iter().zip(dif).enumerate() {
+                let r = c.quantity(q, &format!("{key}.strain_rate[{}]", k + 1), Dim::Rate)?;
+                pts.push(mca_lab::timelaw::RatePoint {
+                    strain_rate: r,
+                    dif: *d,
+                });
+            }
+            let built = if relax {
+                let Some(p) = basis.plasticity else {
+                    c.problem(
+                        span,
+                        key,
+                        "a relaxation law from yield DIFs needs [material.plasticity]".into(),
+                    );
+                    return None;
+                };
+                let m = Material {
+                    name: String::new(),
+                    density: basis.density,
+                    youngs_modulus: basis.young,
+                    poisson_ratio: basis.nu,
+                    plasticity: None,
+                    fracture: None,
+                    friction: 0.0,
+                    kinetics: None,
+                };
+                let (mode, y) = if compression {
+                    (
+                        mca_lab::calibrate::Mode::Compression,
+                        p.yield_stress / (1.0 - p.alpha),
+                    )
+                } else {
+                    (
+                        mca_lab::calibrate::Mode::Tension,
+                        p.yield_stress / (1.0 + p.alpha),
+                    )
+                };
+                let e_eff = mca_lab::calibrate::effective_modulus(&m, p.alpha, p.dilatancy, mode);
+                mca_lab::timelaw::relaxation_from_dif(&pts, e_eff, y)
+            } else {
+                let Some(f) = basis.fracture else {
+                    c.problem(
+                        span,
+                        key,
+                        "an incubation law from strength DIFs needs [material.fracture]".into(),
+                    );
+                    return None;
+                };
+                let s = if compression {
+                    f.compressive_strength
+                } else {
+                    f.tensile_strength
+                };
+                mca_lab::timelaw::incubation_from_dif(&pts, basis.young, s)
+            };
+            match built {
+                Ok(l) => Some(l),
+                Err(e) => {
+                    c.problem(span, key, format!("the DIF table {e}"));
+                    None
+                }
+            }
+        }
+        _ => {
+            c.problem(
+                span,
+                key,
+                "give `ratio` and `time` (a table of times), or `mode`, `strain_rate` and `dif` (a DIF table to build it from)".into(),
+            );
+            None
+        }
+    }
 }
 
 fn plasticity(

@@ -19,7 +19,7 @@ pub const FILE: &str = "checkpoint.mca";
 /// First bytes of every checkpoint.
 pub const MAGIC: &[u8; 16] = b"mca-checkpoint\n\0";
 /// The format this build writes and reads.
-pub const VERSION: u32 = 1;
+pub const VERSION: u32 = 2;
 
 /// Where the output files stood at the checkpoint.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]

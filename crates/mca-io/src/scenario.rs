@@ -107,6 +107,38 @@ pub struct KineticsSection {
     /// Time of bond breaking t_br (K3).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub breaking_time: Option<Q>,
+    /// A stress-dependent relaxation time t_rel(σ_int/Y), instead of
+    /// `relaxation_time`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub relaxation_law: Option<Spanned<TimeLawSection>>,
+    /// A stress-dependent incubation time t_inc(σ_eq/σ_c), instead of
+    /// `incubation_time`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub incubation_law: Option<Spanned<TimeLawSection>>,
+}
+
+/// `[material.kinetics.incubation_law]`, `[material.kinetics.relaxation_law]`:
+/// times at stress ratios (`ratio`, `time`), or the (strain rate, DIF)
+/// table of one mode they are built from (`mode`, `strain_rate`, `dif`).
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct TimeLawSection {
+    /// Stress ratios σ_eq/σ_c (incubation) or σ_int/Y (relaxation).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ratio: Option<Vec<f64>>,
+    /// Times at those ratios.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time: Option<Vec<Q>>,
+    /// Mode of the DIF table: "compression" or "tension".
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mode: Option<Spanned<String>>,
+    /// Strain rates of the DIF table.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub strain_rate: Option<Vec<Q>>,
+    /// DIFs at those rates: strength (incubation) or yield stress
+    /// (relaxation) over its quasi-static value.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dif: Option<Vec<f64>>,
 }
 
 /// `[material.plasticity]`: Nikolaevsky's model (Mises–Schleicher yield).

@@ -9,3 +9,4 @@ pub mod run;
 
 pub use run::{Control, Measures, Observer, Outcome, Plan, Progress, Row, WaveProbe};
 pub mod calibrate;
+pub mod timelaw;

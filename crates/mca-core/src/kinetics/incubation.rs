@@ -16,6 +16,8 @@
 //! linear ramp (0.2% at N = 8). Memory per pair: 8 + 1 values in f32, plus
 //! the previous χ and σ_eq for the crossing interpolation: 44 bytes.
 
+use super::TimeLaw;
+
 /// Slots of the ring.
 pub const SLOTS: usize = 8;
 
@@ -61,6 +63,78 @@ impl Window {
         sum += (1.0 - phase) * self.slots[cur] as f64;
         sum / t_inc
     }
+}
+
+impl Window {
+    /// The integral over the last `len` ≤ [`SLOTS`]·`slot` before `t` of a
+    /// ring with slots of length `slot`: the partial slot, the full slots
+    /// behind it, and the fraction of the next one still inside.
+    #[inline]
+    pub fn integral(&self, t: f64, len: f64, slot: f64) -> f64 {
+        let x = t / slot;
+        let s = x.floor();
+        let phase = x - s;
+        let cur = (s as i64).rem_euclid(SLOTS as i64) as usize;
+        let back = (len / slot - phase).max(0.0);
+        let full = (back.floor() as usize).min(SLOTS - 1);
+        let frac = (back - full as f64).min(1.0);
+        let mut sum = self.partial as f64;
+        for m in 1..=full {
+            sum += self.slots[(cur + SLOTS - m) % SLOTS] as f64;
+        }
+        sum + frac * self.slots[(cur + SLOTS - full - 1) % SLOTS] as f64
+    }
+}
+
+/// Rings of a stress-dependent law: level ℓ has slots of t₀/(N·2^ℓ), t₀ the
+/// law's longest time, so a window of length t_inc(x) is read from the
+/// finest level that holds it, over between N/2 and N of its slots.
+pub fn levels(law: &TimeLaw) -> usize {
+    let (hi, lo) = (law.max_time(), law.min_time());
+    if law.is_constant() || lo.is_nan() || lo <= 0.0 || hi <= lo {
+        1
+    } else {
+        1 + (hi / lo).log2().ceil() as usize
+    }
+}
+
+/// Advance the incubation of one pair by a step from `t` to `t + dt`: `win`
+/// holds its rings (one for a constant time), `eq_prev` the σ_eq of the
+/// previous step, `seq` the new one, `sc` the pair's σ_c. Returns χ at
+/// `t + dt`. A constant time t_inc is the window of K2; a law t_inc(x) reads
+/// the window of length t_inc(x) at the current ratio x = σ_eq/σ_c.
+#[inline]
+pub fn advance(
+    law: &TimeLaw,
+    win: &mut [Window],
+    eq_prev: f64,
+    seq: f64,
+    sc: f64,
+    t: f64,
+    dt: f64,
+) -> f64 {
+    let t0 = law.max_time();
+    // Trapezoid of the integrand over the step.
+    let g = 0.5 * (eq_prev.max(0.0) + seq.max(0.0)) / sc;
+    let n = levels(law).min(win.len());
+    if n == 1 {
+        win[0].add(g, t, dt, t0 / SLOTS as f64);
+        let len = law.time(seq / sc);
+        return if len == t0 {
+            win[0].chi(t + dt, t0)
+        } else {
+            win[0].integral(t + dt, len, t0 / SLOTS as f64) / len
+        };
+    }
+    let mut slot = t0 / SLOTS as f64;
+    for w in win[..n].iter_mut() {
+        w.add(g, t, dt, slot);
+        slot *= 0.5;
+    }
+    let len = law.time(seq / sc);
+    let level = ((t0 / len).log2().floor().max(0.0) as usize).min(n - 1);
+    let slot = t0 / SLOTS as f64 / (1u64 << level) as f64;
+    win[level].integral(t + dt, len, slot) / len
 }
 
 /// Closed-form stress at nucleation under linear loading σ = σ̇ t (spec

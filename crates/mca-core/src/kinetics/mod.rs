@@ -16,21 +16,115 @@ use serde::{Deserialize, Serialize};
 
 /// A characteristic time as a function of the loading it acts under.
 ///
-/// Only constant times exist so far; a tabulated, stress-dependent law
-/// (spec §4.8 B) fits behind the same method.
+/// A time law gives the time at a stress ratio: σ_eq/σ_c for the incubation
+/// of fracture, σ_int/Y (the Mises–Schleicher equivalent stress over the
+/// current yield stress) for relaxation. A [`TimeLaw::Table`] interpolates
+/// linearly between its points and is flat outside them, so a table of one
+/// repeated time is the constant law (spec §4.8 B).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum TimeLaw {
     /// The same time at every stress [s].
     Constant(f64),
+    /// Times [s] at increasing stress ratios, not increasing with stress.
+    Table {
+        /// Stress ratios, strictly increasing [-].
+        ratio: Vec<f64>,
+        /// Times at those ratios [s], positive and not increasing.
+        time: Vec<f64>,
+    },
+}
+
+/// Why a table cannot be a time law.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum TableError {
+    /// Fewer than two points.
+    #[error("has {0} point(s); a table law needs at least two")]
+    TooShort(usize),
+    /// The ratio and time lists differ in length.
+    #[error("has {0} ratios but {1} times; give one time per ratio")]
+    Lengths(usize, usize),
+    /// A ratio that is not positive and finite, or not above the previous one.
+    #[error("ratio {value} at point {index} must be positive and above the previous ratio")]
+    Ratio {
+        /// Point (from 1).
+        index: usize,
+        /// Its ratio.
+        value: f64,
+    },
+    /// A time that is not positive and finite.
+    #[error("time {value:e} s at point {index} must be positive")]
+    Time {
+        /// Point (from 1).
+        index: usize,
+        /// Its time [s].
+        value: f64,
+    },
+    /// A time above the one before it.
+    #[error("time {value:e} s at ratio {ratio} is above the time {before:e} s at the lower ratio before it; times must not increase with stress")]
+    Increasing {
+        /// The ratio of the offending point.
+        ratio: f64,
+        /// Its time [s].
+        value: f64,
+        /// The time at the ratio before [s].
+        before: f64,
+    },
 }
 
 impl TimeLaw {
+    /// A table law, checked: at least two points, ratios positive and
+    /// increasing, times positive and not increasing with the ratio.
+    pub fn table(ratio: Vec<f64>, time: Vec<f64>) -> Result<TimeLaw, TableError> {
+        if ratio.len() != time.len() {
+            return Err(TableError::Lengths(ratio.len(), time.len()));
+        }
+        if ratio.len() < 2 {
+            return Err(TableError::TooShort(ratio.len()));
+        }
+        for k in 0..ratio.len() {
+            let (r, t) = (ratio[k], time[k]);
+            if !(r.is_finite() && r > 0.0) || (k > 0 && r <= ratio[k - 1]) {
+                return Err(TableError::Ratio {
+                    index: k + 1,
+                    value: r,
+                });
+            }
+            if !(t.is_finite() && t > 0.0) {
+                return Err(TableError::Time {
+                    index: k + 1,
+                    value: t,
+                });
+            }
+            if k > 0 && t > time[k - 1] {
+                return Err(TableError::Increasing {
+                    ratio: r,
+                    value: t,
+                    before: time[k - 1],
+                });
+            }
+        }
+        Ok(TimeLaw::Table { ratio, time })
+    }
+
     /// The time [s] at a stress ratio (σ_eq/σ_c for fracture, σ_int/Y for
     /// relaxation).
     #[inline]
-    pub fn time(&self, _ratio: f64) -> f64 {
+    pub fn time(&self, ratio: f64) -> f64 {
         match self {
             TimeLaw::Constant(t) => *t,
+            TimeLaw::Table { ratio: r, time: t } => {
+                let n = r.len();
+                if ratio.is_nan() || ratio <= r[0] {
+                    return t[0];
+                }
+                if ratio >= r[n - 1] {
+                    return t[n - 1];
+                }
+                // First knot above the ratio (the knots are few).
+                let k = r.partition_point(|&x| x <= ratio);
+                let f = (ratio - r[k - 1]) / (r[k] - r[k - 1]);
+                t[k - 1] + f * (t[k] - t[k - 1])
+            }
         }
     }
 
@@ -38,6 +132,34 @@ impl TimeLaw {
     pub fn min_time(&self) -> f64 {
         match self {
             TimeLaw::Constant(t) => *t,
+            TimeLaw::Table { time, .. } => time.iter().cloned().fold(f64::INFINITY, f64::min),
+        }
+    }
+
+    /// The largest time the law gives: the time at and below the first
+    /// ratio, since times do not increase with stress.
+    pub fn max_time(&self) -> f64 {
+        match self {
+            TimeLaw::Constant(t) => *t,
+            TimeLaw::Table { time, .. } => time.iter().cloned().fold(0.0, f64::max),
+        }
+    }
+
+    /// Whether the time is the same at every stress.
+    pub fn is_constant(&self) -> bool {
+        matches!(self, TimeLaw::Constant(_))
+    }
+
+    /// The same law with every time mapped by `f` (time scaling of slow
+    /// rates). A table keeps its ratios; `f` must not reverse the order of
+    /// times.
+    pub fn map_times(&self, f: impl Fn(f64) -> f64) -> TimeLaw {
+        match self {
+            TimeLaw::Constant(t) => TimeLaw::Constant(f(*t)),
+            TimeLaw::Table { ratio, time } => TimeLaw::Table {
+                ratio: ratio.clone(),
+                time: time.iter().map(|&t| f(t)).collect(),
+            },
         }
     }
 }

@@ -152,7 +152,8 @@ impl Nikolaevsky {
 impl Nikolaevsky {
     /// The kinetic return of spec K1 (ramp-exact form): the overstress
     /// relaxes over t_rel instead of vanishing. `phi_prev` is the overstress
-    /// left after the previous step and `h` = Δt/t_rel. Returns the return
+    /// left after the previous step and `h` gives Δt/t_rel at a ratio σ_int/Y
+    /// (the trial's is used). Returns the return
     /// (None if there is no flow this step) and the overstress left.
     pub fn relaxed_return(
         &self,
@@ -161,7 +162,7 @@ impl Nikolaevsky {
         g: f64,
         k: f64,
         phi_prev: f64,
-        h: f64,
+        h: impl Fn(f64) -> f64,
     ) -> (Option<Return>, f64) {
         let s_int = trial.von_mises();
         let mean = trial.mean();
@@ -170,6 +171,8 @@ impl Nikolaevsky {
         if phi <= 0.0 {
             return (None, 0.0);
         }
+        // h = Δt/t_rel at the trial's ratio σ_int/Y (Mises–Schleicher).
+        let h = h((phi + y) / y);
         let left = crate::kinetics::relaxation::overstress(phi_prev.min(phi), phi, h);
         let lam = self.dilatancy;
         let dl = (phi - left) / (3.0 * g + 3.0 * self.alpha * k * lam + hard);
