@@ -9,6 +9,8 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+mod table_law;
+
 /// Element-steps per second per thread of the elastic law on this project's
 /// reference machine (BENCHMARKS.md); used for cost estimates only.
 const THROUGHPUT_PER_THREAD: f64 = 1.3e6;
@@ -115,7 +117,32 @@ enum Command {
         /// Replace the results of an earlier calibration there.
         #[arg(long)]
         force: bool,
+        /// `constant`: one time each; `table`: an incubation time that
+        /// depends on stress, built to reproduce the DIF points.
+        #[arg(long, value_enum, default_value = "constant")]
+        time_law: TimeLawKind,
     },
+    /// Plot the DIF curves of several sweeps on one plot.
+    Compare {
+        /// Output directories of `mca sweep`.
+        #[arg(required = true)]
+        sweeps: Vec<PathBuf>,
+        /// The PNG to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Replace the file if it exists.
+        #[arg(long)]
+        force: bool,
+    },
+}
+
+/// The kind of time law `mca calibrate` builds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum TimeLawKind {
+    /// One time per kinetic parameter.
+    Constant,
+    /// t_inc(σ_eq/σ_c) from the DIF points (and t_rel(σ_int/Y) from yield points).
+    Table,
 }
 
 /// An error with its exit status.
@@ -197,7 +224,13 @@ fn main() -> ExitCode {
             resolution,
             force,
         } => sweep(&scenario, rates, out, jobs, resolution, force),
-        Command::Calibrate { data, out, force } => calibrate(&data, out, force),
+        Command::Calibrate {
+            data,
+            out,
+            force,
+            time_law,
+        } => calibrate(&data, out, force, time_law),
+        Command::Compare { sweeps, out, force } => table_law::compare(&sweeps, &out, force),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -470,13 +503,32 @@ fn parse_rates(text: &str) -> Result<Vec<f64>, Fail> {
     Ok(out)
 }
 
-fn calibrate(path: &Path, out: Option<PathBuf>, force: bool) -> Result<(), Fail> {
+fn calibrate(
+    path: &Path,
+    out: Option<PathBuf>,
+    force: bool,
+    time_law: TimeLawKind,
+) -> Result<(), Fail> {
     use mca_lab::calibrate::Mode;
     let name = path.display().to_string();
     let text = std::fs::read_to_string(path)
         .map_err(|e| bad_input(format!("{name}: cannot be read: {e}")))?;
     let data =
         mca_io::calibration_data::read(&text, &name).map_err(|e| bad_input(e.to_string()))?;
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "data".into());
+    let dir = out.unwrap_or_else(|| PathBuf::from("out").join(format!("{stem}-calibration")));
+    if dir.join("material.toml").exists() && !force {
+        return Err(bad_input(format!(
+            "{} exists; pass --force to replace it, or choose another --out",
+            dir.join("material.toml").display()
+        )));
+    }
+    if time_law == TimeLawKind::Table {
+        return table_law::calibrate_table(&name, &data, &dir);
+    }
     let c = data.calibrate();
     let q = |v: f64| format_quantity(v, Dim::Time);
     let mut report = String::new();
@@ -542,17 +594,6 @@ fn calibrate(path: &Path, out: Option<PathBuf>, force: bool) -> Result<(), Fail>
         q(c.incubation_time),
         q(c.breaking_time),
     );
-    let stem = path
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "data".into());
-    let dir = out.unwrap_or_else(|| PathBuf::from("out").join(format!("{stem}-calibration")));
-    if dir.join("material.toml").exists() && !force {
-        return Err(bad_input(format!(
-            "{} exists; pass --force to replace it, or choose another --out",
-            dir.join("material.toml").display()
-        )));
-    }
     std::fs::create_dir_all(&dir)
         .map_err(|e| failed(format!("cannot create {}: {e}", dir.display())))?;
     mca_io::atomic::write_atomic(&dir.join("material.toml"), block.as_bytes())
@@ -611,7 +652,7 @@ fn calibrate(path: &Path, out: Option<PathBuf>, force: bool) -> Result<(), Fail>
     Ok(())
 }
 
-fn mode_name(m: mca_lab::calibrate::Mode) -> &'static str {
+pub(crate) fn mode_name(m: mca_lab::calibrate::Mode) -> &'static str {
     match m {
         mca_lab::calibrate::Mode::Tension => "tension",
         mca_lab::calibrate::Mode::Compression => "compression",

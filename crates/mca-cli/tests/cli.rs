@@ -44,6 +44,13 @@ const BAD: &[(&str, &str)] = &[
     ("test-brazilian-on-a-box", "test-brazilian-on-a-box.toml:23: test.kind: \"brazilian\" needs specimen.shape = \"disc\" (not periodic)"),
     ("test-negative-rate", "test-negative-rate.toml:25: test.rates = -100: every rate must be positive"),
     ("test-stop-drop-one", "test-stop-drop-one.toml:26: test.stop_drop = 1: must be at least 0 (0: run to max_strain) and below 1"),
+    ("law-time-zero", "law-time-zero.toml:12: material.kinetics.incubation_law: time 0 s at point 2 must be positive"),
+    ("law-time-increasing", "law-time-increasing.toml:12: material.kinetics.incubation_law: time 9 us at ratio 2 is above the time 8 us at the ratio below it; times must not increase with stress"),
+    ("law-one-point", "law-one-point.toml:12: material.kinetics.incubation_law: has 1 point(s); a table law needs at least two"),
+    ("law-dif-below-one", "law-dif-below-one.toml:12: material.kinetics.incubation_law: DIF table: DIF 0.95 at the highest rate 100 1/s is below 1: the data show no strength increase to build a law from"),
+    ("law-dif-one-point", "law-dif-one-point.toml:12: material.kinetics.incubation_law: DIF table: has 1 point(s); a table law needs at least two"),
+    ("law-and-time", "law-and-time.toml:13: material.kinetics.incubation_law: give either `incubation_time` or `incubation_law`, not both"),
+    ("law-dif-too-steep", "law-dif-too-steep.toml:12: material.kinetics.incubation_law: DIF table: DIF 3 at 10 1/s needs the time 3 ms, above the 133.3 us of the point below it: the DIF rises faster than a law whose times do not increase with stress allows (keeping 133.3 us gives 1.100 there)"),
     ("hardening-table-not-increasing", "hardening-table-not-increasing.toml:8: material.plasticity.hardening_table.plastic_strain = [0.0, 0.02, 0.01]: must start at 0 and increase strictly"),
 ];
 
@@ -287,6 +294,156 @@ fn calibrate_writes_a_material_block_and_a_line_per_point() {
         out.to_str().unwrap(),
     ]);
     assert_eq!(again.status.code(), Some(2));
+}
+
+#[test]
+fn calibrate_builds_a_table_law_that_reproduces_every_point() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("cal");
+    let o = mca(&[
+        "calibrate",
+        "--time-law",
+        "table",
+        "examples/sandstone-dif.toml",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let report = String::from_utf8_lossy(&o.stdout).into_owned();
+    // (a): every point, its homogeneous run within 2%, the constant time off.
+    let rows: Vec<&str> = report
+        .lines()
+        .filter(|l| l.starts_with("  compression at "))
+        .collect();
+    assert_eq!(rows.len(), 6, "{report}");
+    let percent = |row: &str, after: &str| -> f64 {
+        let s = &row[row.find(after).unwrap() + after.len()..];
+        let s = &s[s.find('(').unwrap() + 1..s.find("%)").unwrap()];
+        s.parse().unwrap()
+    };
+    let mut constant_worst: f64 = 0.0;
+    for r in &rows {
+        assert!(percent(r, "table law").abs() <= 2.0, "{r}");
+        constant_worst = constant_worst.max(percent(r, "constant time").abs());
+    }
+    assert!(
+        constant_worst > 10.0,
+        "the constant time fits too: {report}"
+    );
+    assert!(
+        report.contains("(b) tension predicted from the compression law"),
+        "{report}"
+    );
+    assert!(report.contains("(c) trapezoidal pulse"), "{report}");
+    for f in ["dif.png", "pulse.png"] {
+        let png = std::fs::read(out.join(f)).unwrap();
+        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "{f}");
+    }
+    let csv = std::fs::read_to_string(out.join("pulse.csv")).unwrap();
+    assert!(csv.starts_with("duration_s,threshold_table_law,threshold_constant_time\n"));
+    // Thresholds fall as pulses lengthen and reach 1 for long ones.
+    let table: Vec<f64> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
+        .collect();
+    assert!(table.windows(2).all(|w| w[1] <= w[0] + 1e-9), "{table:?}");
+    assert!((table[table.len() - 1] - 1.0).abs() < 1e-3, "{table:?}");
+    // The block builds into a scenario, with the law as a ratio/time table
+    // whose ratios are the DIF points.
+    let block = std::fs::read_to_string(out.join("material.toml")).unwrap();
+    assert!(
+        block.contains("[material.kinetics.incubation_law]\nratio = [1.040000, 1.150000, 1.220000, 1.300000, 1.400000, 1.520000]\n"),
+        "{block}"
+    );
+    let scenario = format!(
+        "{block}\n[specimen]\nshape = \"box\"\nsize = [\"6 mm\", \"6 mm\", \"6 mm\"]\nelement_size = \"1 mm\"\n\n[run]\nduration = \"1 us\"\n"
+    );
+    let f = tmp.path().join("s.toml");
+    std::fs::write(&f, scenario).unwrap();
+    let c = mca(&["check", f.to_str().unwrap()]);
+    assert_eq!(c.status.code(), Some(0), "{}", stderr(&c));
+    // One point is not a table.
+    let bad = tmp.path().join("bad");
+    let o = mca(&[
+        "calibrate",
+        "--time-law",
+        "table",
+        "tests/calibration/bad/one-point-for-a-table.toml",
+        "--out",
+        bad.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(
+        stderr(&o),
+        "error: tests/calibration/bad/one-point-for-a-table.toml: the tension DIF points: has 1 point(s); a table law needs at least two\n"
+    );
+    assert!(!bad.exists());
+}
+
+#[test]
+fn compare_plots_several_sweeps_and_refuses_what_is_not_one() {
+    let tmp = tempfile::tempdir().unwrap();
+    for (name, rows) in [
+        ("a", "1,5e7,1,0.01\n10,6e7,1.2,0.01\n"),
+        ("b", "1,5e7,1,0.01\n10,5.5e7,1.1,0.01\n"),
+    ] {
+        let d = tmp.path().join(name);
+        std::fs::create_dir(&d).unwrap();
+        std::fs::write(
+            d.join("dif.csv"),
+            format!("strain_rate_per_s,peak_stress_pa,dif,strain_at_peak\n{rows}"),
+        )
+        .unwrap();
+    }
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    let png = tmp.path().join("both.png");
+    let args = |force: bool| {
+        let mut v = vec![
+            "compare".to_string(),
+            a.display().to_string(),
+            b.display().to_string(),
+            "--out".into(),
+            png.display().to_string(),
+        ];
+        if force {
+            v.push("--force".into());
+        }
+        v
+    };
+    let run = |v: Vec<String>| mca(&v.iter().map(String::as_str).collect::<Vec<_>>());
+    let o = run(args(false));
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert_eq!(&std::fs::read(&png).unwrap()[..8], b"\x89PNG\r\n\x1a\n");
+    let o = run(args(false));
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(
+        stderr(&o),
+        format!(
+            "error: {} exists; pass --force to replace it, or choose another --out\n",
+            png.display()
+        )
+    );
+    assert_eq!(run(args(true)).status.code(), Some(0));
+    let empty = tmp.path().join("empty");
+    std::fs::create_dir(&empty).unwrap();
+    let o = mca(&[
+        "compare",
+        a.to_str().unwrap(),
+        empty.to_str().unwrap(),
+        "--out",
+        tmp.path().join("x.png").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).starts_with(&format!(
+            "error: {}: cannot be read (",
+            empty.join("dif.csv").display()
+        )),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!tmp.path().join("x.png").exists());
 }
 
 #[test]

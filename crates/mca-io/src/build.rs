@@ -1388,7 +1388,20 @@ fn time_law(
             match TimeLaw::table(ratio.clone(), times?) {
                 Ok(l) => Some(l),
                 Err(e) => {
-                    c.problem(span, key, e.to_string());
+                    use mca_core::kinetics::TableError;
+                    let t = |v: f64| crate::units::format_quantity(v, Dim::Time);
+                    let message = match e {
+                        TableError::Time { index, value } => {
+                            format!("time {} at point {index} must be positive", t(value))
+                        }
+                        TableError::Increasing { ratio, value, before } => format!(
+                            "time {} at ratio {ratio} is above the time {} at the ratio below it; times must not increase with stress",
+                            t(value),
+                            t(before)
+                        ),
+                        e => e.to_string(),
+                    };
+                    c.problem(span, key, message);
                     None
                 }
             }
@@ -1467,7 +1480,17 @@ fn time_law(
             match built {
                 Ok(l) => Some(l),
                 Err(e) => {
-                    c.problem(span, key, format!("the DIF table {e}"));
+                    let t = |v: f64| crate::units::format_quantity(v, Dim::Time);
+                    let message = match e {
+                        mca_lab::timelaw::LawError::TooSteep { rate, dif, time, before, reach } => format!(
+                            "DIF {dif} at {rate} 1/s needs the time {}, above the {} of the point below it: the DIF rises faster than a law whose times do not increase with stress allows (keeping {} gives {reach:.3} there)",
+                            t(time),
+                            t(before),
+                            t(before)
+                        ),
+                        e => e.to_string(),
+                    };
+                    c.problem(span, key, format!("DIF table: {message}"));
                     None
                 }
             }

@@ -11,6 +11,7 @@
 //!   Y_dyn − Y = E_eff ε̇ t_rel (K-DIF2), E_eff = (3G + 3αKΛ)/((1−α)(1−Λ/3))
 //!   in compression and (3G + 3αKΛ)/((1+α)(1+Λ/3)) in tension.
 
+use mca_core::kinetics::{Kinetics, TimeLaw};
 use mca_core::Material;
 
 /// Loading mode of a data point.
@@ -120,7 +121,8 @@ fn golden(f: impl Fn(f64) -> f64, mut a: f64, mut b: f64) -> f64 {
 }
 
 impl Data {
-    fn strength(&self, mode: Mode) -> f64 {
+    /// The quasi-static strength of a mode [Pa].
+    pub fn strength(&self, mode: Mode) -> f64 {
         match mode {
             Mode::Tension => self.tensile_strength,
             Mode::Compression => self.compressive_strength,
@@ -209,6 +211,147 @@ impl Data {
             dif_fit,
             yield_fit,
         }
+    }
+}
+
+/// A calibration with a stress-dependent incubation law (spec §4.8 B).
+#[derive(Clone, Debug)]
+pub struct TableCalibration {
+    /// The mode whose DIF points built the law.
+    pub mode: Mode,
+    /// t_inc(σ_eq/σ_c).
+    pub incubation: TimeLaw,
+    /// t_rel(σ_int/Y) from yield points of one mode, or the constant fit.
+    pub relaxation: TimeLaw,
+    /// The constant-time calibration of the same data, for comparison.
+    pub constant: Calibration,
+    /// Per DIF point: the DIF of a homogeneous run of the element models
+    /// with the law (its own mode's points reproduce the data; the other
+    /// mode's are predictions).
+    pub runs: Vec<Result<f64, crate::timelaw::CellError>>,
+    /// One line per decision.
+    pub notes: Vec<String>,
+}
+
+impl Data {
+    /// The material with its fracture strengths and the given kinetics.
+    pub fn material_with(&self, kinetics: Kinetics) -> Material {
+        let mut m = self.material.clone();
+        m.fracture = Some(mca_core::fracture::DruckerPrager {
+            compressive_strength: self.compressive_strength,
+            tensile_strength: self.tensile_strength,
+            weibull_modulus: None,
+            seed: 0,
+        });
+        m.kinetics = Some(kinetics);
+        m
+    }
+
+    /// Build the incubation law from the DIF points of the mode with more of
+    /// them (compression on a tie), and the relaxation law from the yield
+    /// points of one mode if there are two or more above 1; then run a
+    /// homogeneous cell at every DIF point.
+    pub fn calibrate_table(&self) -> Result<TableCalibration, String> {
+        use crate::timelaw::{incubation_from_dif, relaxation_from_dif, RatePoint};
+        let constant = self.calibrate();
+        let count = |m: Mode| self.dif.iter().filter(|p| p.mode == m).count();
+        let mode = if count(Mode::Tension) > count(Mode::Compression) {
+            Mode::Tension
+        } else {
+            Mode::Compression
+        };
+        let name = |m: Mode| {
+            if m == Mode::Tension {
+                "tension"
+            } else {
+                "compression"
+            }
+        };
+        let pts: Vec<RatePoint> = self
+            .dif
+            .iter()
+            .filter(|p| p.mode == mode)
+            .map(|p| RatePoint {
+                strain_rate: p.strain_rate,
+                dif: p.dif,
+            })
+            .collect();
+        let incubation =
+            incubation_from_dif(&pts, self.material.youngs_modulus, self.strength(mode))
+                .map_err(|e| format!("the {} DIF points: {e}", name(mode)))?;
+        let mut notes = vec![format!(
+            "incubation law built from the {} {} DIF points",
+            pts.len(),
+            name(mode)
+        )];
+        if self.dif.iter().any(|p| p.mode != mode) {
+            notes.push(format!(
+                "the {} points are predictions of that law, not fitted",
+                name(if mode == Mode::Tension {
+                    Mode::Compression
+                } else {
+                    Mode::Tension
+                })
+            ));
+        }
+        let relaxation = match self.yield_stress {
+            Some((yc, yt)) => {
+                let alpha = (yc - yt) / (yc + yt);
+                let best = [Mode::Compression, Mode::Tension]
+                    .into_iter()
+                    .max_by_key(|&m| self.yields.iter().filter(|p| p.mode == m).count())
+                    .unwrap();
+                let y0 = if best == Mode::Compression { yc } else { yt };
+                let ypts: Vec<RatePoint> = self
+                    .yields
+                    .iter()
+                    .filter(|p| p.mode == best)
+                    .map(|p| RatePoint {
+                        strain_rate: p.strain_rate,
+                        dif: p.stress / y0,
+                    })
+                    .collect();
+                let e_eff = effective_modulus(&self.material, alpha, self.dilatancy, best);
+                match relaxation_from_dif(&ypts, e_eff, y0) {
+                    Ok(law) => {
+                        notes.push(format!(
+                            "relaxation law built from the {} {} yield points (steady overstress of K-DIF2 at each)",
+                            ypts.len(),
+                            name(best)
+                        ));
+                        law
+                    }
+                    Err(e) => {
+                        notes.push(format!(
+                            "the yield points give no relaxation law ({e}); took the constant fit t_rel = {:.4e} s",
+                            constant.relaxation_time
+                        ));
+                        TimeLaw::Constant(constant.relaxation_time)
+                    }
+                }
+            }
+            None => TimeLaw::Constant(constant.relaxation_time),
+        };
+        let m = self.material_with(Kinetics {
+            relaxation_time: TimeLaw::Constant(0.0),
+            incubation_time: incubation.clone(),
+            breaking_time: TimeLaw::Constant(0.0),
+        });
+        let runs = self
+            .dif
+            .iter()
+            .map(|p| {
+                crate::timelaw::homogeneous_dif(&m, p.mode == Mode::Compression, p.strain_rate)
+            })
+            .collect();
+        Ok(TableCalibration {
+            mode,
+            incubation,
+            relaxation,
+            constant,
+            runs,
+            notes,
+        })
     }
 }
 

@@ -39,13 +39,13 @@ pub enum LawError {
     #[error("has {0} point(s); a table law needs at least two")]
     TooFew(usize),
     /// A rate that is not positive.
-    #[error("strain rate {0:e} 1/s must be positive")]
+    #[error("strain rate {0} 1/s must be positive")]
     Rate(f64),
     /// Two points at one rate.
-    #[error("has two points at the strain rate {0:e} 1/s")]
+    #[error("has two points at the strain rate {0} 1/s")]
     SameRate(f64),
     /// The DIF at the highest rate is below 1.
-    #[error("DIF {dif} at the highest rate {rate:e} 1/s is below 1: the data show no strength increase to build a law from")]
+    #[error("DIF {dif} at the highest rate {rate} 1/s is below 1: the data show no strength increase to build a law from")]
     NoRise {
         /// The highest rate [1/s].
         rate: f64,
@@ -56,7 +56,7 @@ pub enum LawError {
     #[error("has {0} point(s) with DIF above 1; a table law needs at least two")]
     TooFewRising(usize),
     /// DIF not increasing with rate.
-    #[error("DIF {dif} at {rate:e} 1/s is not above the DIF {before} at the lower rate before it; the DIF must increase with rate")]
+    #[error("DIF {dif} at {rate} 1/s is not above the DIF {before} at the lower rate before it; the DIF must increase with rate")]
     Decreasing {
         /// Rate [1/s].
         rate: f64,
@@ -66,7 +66,7 @@ pub enum LawError {
         before: f64,
     },
     /// A rise steeper than any time law that does not grow with stress.
-    #[error("DIF {dif} at {rate:e} 1/s needs the time {time:.4e} s, above the {before:.4e} s of the point below it: the DIF rises faster than a law whose times do not increase with stress allows (keeping {before:.4e} s gives {reach:.4} there)")]
+    #[error("DIF {dif} at {rate} 1/s needs the time {time:.4e} s, above the {before:.4e} s of the point below it: the DIF rises faster than a law whose times do not increase with stress allows (keeping {before:.4e} s gives {reach:.4} there)")]
     TooSteep {
         /// Rate [1/s].
         rate: f64,
@@ -508,13 +508,11 @@ mod tests {
             "has 1 point(s); a table law needs at least two"
         );
         assert!(e(&[p(1.0, 1.2), p(10.0, 0.9)])
-            .starts_with("DIF 0.9 at the highest rate 1e1 1/s is below 1"));
+            .starts_with("DIF 0.9 at the highest rate 10 1/s is below 1"));
         assert!(e(&[p(1.0, 1.5), p(10.0, 1.4)])
-            .starts_with("DIF 1.4 at 1e1 1/s is not above the DIF 1.5"));
+            .starts_with("DIF 1.4 at 10 1/s is not above the DIF 1.5"));
         // A jump from 1.01 to 3 over a decade needs a time that grows.
-        assert!(e(&[p(1.0, 1.01), p(10.0, 3.0)]).starts_with("DIF 3 at 1e1 1/s needs the time"));
-        assert!(
-            e(&[p(1.0, 1.2), p(-1.0, 1.4)]).starts_with("strain rate -1e0 1/s must be positive")
-        );
+        assert!(e(&[p(1.0, 1.01), p(10.0, 3.0)]).starts_with("DIF 3 at 10 1/s needs the time"));
+        assert!(e(&[p(1.0, 1.2), p(-1.0, 1.4)]).starts_with("strain rate -1 1/s must be positive"));
     }
 }

@@ -52,7 +52,7 @@ pub enum TableError {
         value: f64,
     },
     /// A time that is not positive and finite.
-    #[error("time {value:e} s at point {index} must be positive")]
+    #[error("time {value} s at point {index} must be positive")]
     Time {
         /// Point (from 1).
         index: usize,
@@ -60,7 +60,7 @@ pub enum TableError {
         value: f64,
     },
     /// A time above the one before it.
-    #[error("time {value:e} s at ratio {ratio} is above the time {before:e} s at the lower ratio before it; times must not increase with stress")]
+    #[error("time {value} s at ratio {ratio} is above the time {before} s at the ratio below it; times must not increase with stress")]
     Increasing {
         /// The ratio of the offending point.
         ratio: f64,
