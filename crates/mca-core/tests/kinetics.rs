@@ -302,3 +302,42 @@ fn a_step_load_nucleates_after_the_window_at_its_stress() {
         );
     }
 }
+
+#[test]
+fn a_stress_dependent_relaxation_time_sets_the_steady_overstress_at_its_ratio() {
+    let dt = 4.3e-8;
+    // t_rel falls from 120 to 20 steps between σ_int/Y = 1 and 1.3.
+    let law = TimeLaw::table(vec![1.0, 1.3], vec![120.0 * dt, 20.0 * dt]).unwrap();
+    // The steady overstress Φ and σ_int/Y of a cell compressed at `rate`.
+    let steady = |rate: f64, t_rel: TimeLaw| {
+        let mut m = material(0.25);
+        m.plasticity = Some(plastic(0.0, 0.0));
+        m.kinetics = Some(Kinetics {
+            relaxation_time: t_rel,
+            incubation_time: TimeLaw::Constant(0.0),
+            breaking_time: TimeLaw::Constant(0.0),
+        });
+        let g = m.shear_modulus();
+        let mut s = cell(m, rate);
+        while s.time < 20e6 / 30e9 / f64::abs(rate) + 40.0 * 120.0 * dt {
+            s.step();
+        }
+        let over = s.elements.overstress[0];
+        (over, 1.0 + over / 20e6, 3.0 * g * rate.abs() * s.dt)
+    };
+    for rate in [-20.0, -60.0] {
+        let (over, x, step) = steady(rate, law.clone());
+        assert!(
+            x > 1.05 && x < 1.28,
+            "x = {x}: the law is not visited off its ends"
+        );
+        // The time is read at the trial's ratio, one step's growth above Φ;
+        // a constant time equal to it gives the same steady overstress.
+        let t = law.time(x + step / 20e6);
+        let (c_over, ..) = steady(rate, TimeLaw::Constant(t));
+        assert!(
+            rel(over, c_over) < 0.01,
+            "ε̇ {rate}: overstress {over:e} at x = {x:.4}; a constant t_rel = {t:e} s gives {c_over:e}"
+        );
+    }
+}
