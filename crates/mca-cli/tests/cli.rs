@@ -656,7 +656,7 @@ fn a_damaged_or_foreign_checkpoint_is_refused() {
                 b[16..20].copy_from_slice(&7u32.to_le_bytes());
                 b
             },
-            format!("error: {cp}: checkpoint format version 7; this mca reads version 1 only (resume it with the mca that wrote it, or start the run again)\n"),
+            format!("error: {cp}: checkpoint format version 7; this mca reads version 2 only (resume it with the mca that wrote it, or start the run again)\n"),
         ),
         (
             good[..good.len() - 100].to_vec(),
