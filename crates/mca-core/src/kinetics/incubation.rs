@@ -32,19 +32,30 @@ pub struct Window {
 
 impl Window {
     /// Add the integrand `g` = max(σ_eq, 0)/σ_c held over (t, t + dt],
-    /// with slots of length `slot` [s]. `dt` must not exceed `slot`.
+    /// with slots of length `slot` [s]. A step longer than a slot fills the
+    /// slots it spans (the finer rings of a table law, when the step only
+    /// resolves the longer times a run visits).
     #[inline]
     pub fn add(&mut self, g: f64, t: f64, dt: f64, slot: f64) {
-        let s0 = (t / slot).floor();
-        let boundary = (s0 + 1.0) * slot;
+        let mut s0 = (t / slot).floor();
+        let mut boundary = (s0 + 1.0) * slot;
         if t + dt <= boundary {
             self.partial += (g * dt) as f32;
-        } else {
-            let first = g * (boundary - t);
+            return;
+        }
+        let mut first = g * (boundary - t);
+        loop {
             let k = (s0 as i64).rem_euclid(SLOTS as i64) as usize;
             self.slots[k] = self.partial + first as f32;
-            self.partial = (g * (t + dt - boundary)) as f32;
+            self.partial = 0.0;
+            if t + dt <= boundary + slot {
+                break;
+            }
+            s0 += 1.0;
+            boundary += slot;
+            first = g * slot;
         }
+        self.partial = (g * (t + dt - boundary)) as f32;
     }
 
     /// χ at time `t` for incubation time `t_inc` (slot = t_inc / N).
@@ -152,6 +163,19 @@ pub fn nucleation_stress(sigma_c: f64, rate: f64, t_inc: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Steps longer than a slot fill every slot they span.
+    #[test]
+    fn a_long_step_fills_the_slots_it_spans() {
+        let slot = 1.0;
+        let mut w = Window::default();
+        w.add(2.0, 0.3, 3.5, slot);
+        // Slots 0..3 complete (0 holds 0.7 s of it), 0.8 s into slot 3.
+        assert!((w.slots[0] - 1.4).abs() < 1e-6 && (w.slots[1] - 2.0).abs() < 1e-6);
+        assert!((w.slots[2] - 2.0).abs() < 1e-6 && (w.partial - 1.6).abs() < 1e-6);
+        // The last 2.5 s hold 2 × 2.5.
+        assert!((w.integral(3.8, 2.5, slot) - 5.0).abs() < 1e-5);
+    }
 
     /// Feed a linear ramp and find the crossing; compare with the closed form.
     #[test]
