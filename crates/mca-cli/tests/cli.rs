@@ -578,19 +578,31 @@ fn summary_physics(dir: &Path) -> serde_json::Value {
 
 #[test]
 fn a_resumed_run_is_bit_identical_to_an_uninterrupted_one() {
+    // Before any break, at the first break (step 157), during the
+    // fracture with breaking pairs and new contacts, and twice in one run.
+    resumes_bit_identically(RESUME, &[vec![1], vec![157], vec![450], vec![300, 640]]);
+}
+
+#[test]
+fn a_resumed_run_with_a_table_law_is_bit_identical() {
+    // The rings of a stress-dependent incubation time go into the checkpoint.
+    resumes_bit_identically("tests/scenarios/resume-table-law.toml", &[vec![400]]);
+}
+
+/// Runs of `scenario` stopped at each list of steps and resumed give the
+/// outputs of an uninterrupted run, bit for bit.
+fn resumes_bit_identically(scenario: &str, stop_lists: &[Vec<u64>]) {
     let tmp = tempfile::tempdir().unwrap();
     let full = tmp.path().join("full");
-    let o = mca(&["run", RESUME, "--out", full.to_str().unwrap()]);
+    let o = mca(&["run", scenario, "--out", full.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let want = outputs(&full);
     assert!(want.contains_key("cracks.csv") && want.contains_key("frames/elements_000002.vtu"));
-    // Before any break, at the first break (step 157), during the
-    // fracture with breaking pairs and new contacts, and twice in one run.
-    for stops in [vec![1u64], vec![157], vec![450], vec![300, 640]] {
+    for stops in stop_lists {
         let dir = tmp.path().join(format!("stop-{stops:?}"));
         let d = dir.to_str().unwrap();
         let first = stops[0].to_string();
-        let o = mca(&["run", RESUME, "--out", d, "--stop-at-step", &first]);
+        let o = mca(&["run", scenario, "--out", d, "--stop-at-step", &first]);
         assert_eq!(o.status.code(), Some(130), "{}", stderr(&o));
         assert!(
             stderr(&o).ends_with(&format!(

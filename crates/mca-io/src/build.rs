@@ -1232,13 +1232,30 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
         }
         if let Some(kn) = ms.kinetics.as_mut() {
             let kn = kn.get_mut();
-            for q in [
-                &mut kn.relaxation_time,
-                &mut kn.incubation_time,
-                &mut kn.breaking_time,
+            let (rel_law, inc_law) = (kn.relaxation_law.is_some(), kn.incubation_law.is_some());
+            for (q, law) in [
+                (&mut kn.relaxation_time, rel_law),
+                (&mut kn.incubation_time, inc_law),
+                (&mut kn.breaking_time, false),
             ] {
-                let v = q.as_ref().and_then(|q| si(q, Dim::Time)).unwrap_or(0.0);
-                *q = Some(sp(num(v)));
+                // A law stands instead of its constant time.
+                if !law {
+                    let v = q.as_ref().and_then(|q| si(q, Dim::Time)).unwrap_or(0.0);
+                    *q = Some(sp(num(v)));
+                }
+            }
+            for law in [&mut kn.relaxation_law, &mut kn.incubation_law]
+                .into_iter()
+                .flatten()
+            {
+                let l = law.get_mut();
+                for (list, dim) in [(&mut l.time, Dim::Time), (&mut l.strain_rate, Dim::Rate)] {
+                    for q in list.iter_mut().flatten() {
+                        if let Some(v) = si(q, dim) {
+                            *q = sp(num(v));
+                        }
+                    }
+                }
             }
         }
         if let Some(fr) = ms.fracture.as_mut() {
