@@ -685,6 +685,23 @@ fn check(scenario: &Path, rates: Option<String>, resolution: Option<f64>) -> Res
         built.kappa.1
     );
     println!("steps: {}", p.n_steps);
+    // Stress-dependent time laws, as the run uses them (built from a DIF
+    // table, scaled for a slow rate).
+    if let Some(kn) = &built.material.kinetics {
+        for (law, time, ratio) in [
+            (&kn.incubation_time, "t_inc", "σ_eq/σ_c"),
+            (&kn.relaxation_time, "t_rel", "σ_int/Y"),
+        ] {
+            if let mca_core::kinetics::TimeLaw::Table { ratio: r, time: t } = law {
+                let knots: Vec<String> = r
+                    .iter()
+                    .zip(t)
+                    .map(|(x, v)| format!("{x:.4}: {}", format_quantity(*v, Dim::Time)))
+                    .collect();
+                println!("{time}({ratio}): {}", knots.join(", "));
+            }
+        }
+    }
     println!(
         "simulated time: {}",
         format_quantity(p.n_steps as f64 * sim.dt, Dim::Time)
