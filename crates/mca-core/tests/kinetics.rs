@@ -23,9 +23,17 @@ fn kin(t_rel: f64, t_inc: f64, t_br: f64) -> Kinetics {
 /// A periodic fcc cell in uniaxial stress along x (lateral stresses held at
 /// zero) at axial strain rate `rate`, built with material `mat`.
 fn cell(mat: Material, rate: f64) -> Simulation {
-    let spec = specimen(Lattice::Fcc, 0.0, DVec3::splat(4.3 * D), [true; 3]);
+    cell_of(
+        &specimen(Lattice::Fcc, 0.0, DVec3::splat(4.3 * D), [true; 3]),
+        mat,
+        rate,
+    )
+}
+
+/// [`cell`] on a given periodic specimen.
+fn cell_of(spec: &mca_core::Specimen, mat: Material, rate: f64) -> Simulation {
     let n = spec.positions.len();
-    let mut s = Simulation::new(&spec, vec![mat], vec![0; n], 0.15).unwrap();
+    let mut s = Simulation::new(spec, vec![mat], vec![0; n], 0.15).unwrap();
     s.cell.stress_control = [None, Some(0.0), Some(0.0)];
     s.cell.control_time = s.dt;
     s.cell.control_modulus = s.materials[0].p_wave_modulus();
@@ -209,12 +217,7 @@ fn scattered_run(kinetics: Kinetics) -> (Vec<u64>, Vec<PairState>, u64) {
     });
     m.kinetics = Some(kinetics);
     let spec = specimen(Lattice::Fcc, 0.05, DVec3::splat(4.3 * D), [true; 3]);
-    let n = spec.positions.len();
-    let mut s = Simulation::new(&spec, vec![m], vec![0; n], 0.15).unwrap();
-    s.cell.stress_control = [None, Some(0.0), Some(0.0)];
-    s.cell.control_time = s.dt;
-    s.cell.control_modulus = s.materials[0].p_wave_modulus();
-    s.cell.velocity_gradient = DMat3::from_diagonal(DVec3::new(-300.0, 0.0, 0.0));
+    let mut s = cell_of(&spec, m, -300.0);
     for _ in 0..2500 {
         s.step();
     }

@@ -158,83 +158,27 @@ fn sorted(points: &[RatePoint]) -> Result<Vec<RatePoint>, LawError> {
 /// beyond an upper bound: they are not made knots, only reported.
 pub const FLAT_DIF: f64 = 1e-3;
 
-/// The incubation law t_inc(σ_eq/σ_c) that reproduces a DIF table of one
-/// mode under homogeneous constant-rate loading, for Young's modulus
-/// `young` and the mode's quasi-static strength `strength`. Points with
-/// DIF within [`FLAT_DIF`] of 1 are left out of the knots.
-pub fn incubation_from_dif(
+/// The knots (DIFₖ, tₖ) of a law from a DIF table, with `time` the time a
+/// point needs and `reach` the DIF a time gives at a point: sorted by rate,
+/// points within [`FLAT_DIF`] of 1 left out, and refused if fewer than two
+/// remain, if the DIF falls, or if a time would grow with stress.
+fn knots(
     points: &[RatePoint],
-    young: f64,
-    strength: f64,
+    time: impl Fn(&RatePoint) -> f64,
+    reach: impl Fn(&RatePoint, f64) -> f64,
 ) -> Result<TimeLaw, LawError> {
-    let p = sorted(points)?;
-    let rising: Vec<RatePoint> = p
-        .iter()
-        .copied()
-        .filter(|q| q.dif > 1.0 + FLAT_DIF)
-        .collect();
-    if rising.len() < 2 {
-        return Err(LawError::TooFewRising(rising.len()));
-    }
-    for w in rising.windows(2) {
-        if w[1].dif <= w[0].dif {
-            return Err(LawError::Decreasing {
-                rate: w[1].strain_rate,
-                dif: w[1].dif,
-                before: w[0].dif,
-            });
-        }
-    }
-    let mut ratio: Vec<f64> = Vec::new();
-    let mut time: Vec<f64> = Vec::new();
-    for q in &rising {
-        let t_c = time_to_strength(young, strength, q.strain_rate);
-        // K-DIF1 inverted at this point.
-        let t = if q.dif <= 2.0 {
-            2.0 * (q.dif - 1.0) * t_c
-        } else {
-            q.dif * q.dif * t_c / 2.0
-        };
-        if let Some(&before) = time.last() {
-            if t > before {
-                return Err(LawError::TooSteep {
-                    rate: q.strain_rate,
-                    dif: q.dif,
-                    time: t,
-                    before,
-                    reach: dif_linear(&TimeLaw::Constant(before), t_c),
-                });
-            }
-        }
-        ratio.push(q.dif);
-        time.push(t);
-    }
-    Ok(TimeLaw::Table { ratio, time })
-}
-
-/// The relaxation law t_rel(σ_int/Y) from dynamic yield DIFs Y_dyn/Y of one
-/// mode, by the steady overstress of K-DIF2 point by point:
-/// t_rel(Y_dyn/Y) = (Y_dyn − Y)/(E_eff ε̇), with `yield_stress` the mode's
-/// quasi-static uniaxial yield and `effective_modulus` its E_eff.
-pub fn relaxation_from_dif(
-    points: &[RatePoint],
-    effective_modulus: f64,
-    yield_stress: f64,
-) -> Result<TimeLaw, LawError> {
-    let p = sorted(points)?;
-    let rising: Vec<RatePoint> = p
-        .iter()
-        .copied()
+    let rising: Vec<RatePoint> = sorted(points)?
+        .into_iter()
         .filter(|q| q.dif > 1.0 + FLAT_DIF)
         .collect();
     if rising.len() < 2 {
         return Err(LawError::TooFewRising(rising.len()));
     }
     let mut ratio: Vec<f64> = Vec::new();
-    let mut time: Vec<f64> = Vec::new();
+    let mut times: Vec<f64> = Vec::new();
     for q in &rising {
-        let t = (q.dif - 1.0) * yield_stress / (effective_modulus * q.strain_rate);
-        if let (Some(&d), Some(&before)) = (ratio.last(), time.last()) {
+        let t = time(q);
+        if let (Some(&d), Some(&before)) = (ratio.last(), times.last()) {
             if q.dif <= d {
                 return Err(LawError::Decreasing {
                     rate: q.strain_rate,
@@ -248,14 +192,54 @@ pub fn relaxation_from_dif(
                     dif: q.dif,
                     time: t,
                     before,
-                    reach: 1.0 + effective_modulus * q.strain_rate * before / yield_stress,
+                    reach: reach(q, before),
                 });
             }
         }
         ratio.push(q.dif);
-        time.push(t);
+        times.push(t);
     }
-    Ok(TimeLaw::Table { ratio, time })
+    Ok(TimeLaw::Table { ratio, time: times })
+}
+
+/// The incubation law t_inc(σ_eq/σ_c) that reproduces a DIF table of one
+/// mode under homogeneous constant-rate loading, for Young's modulus
+/// `young` and the mode's quasi-static strength `strength`: K-DIF1
+/// inverted at each point. Points with DIF within [`FLAT_DIF`] of 1 are
+/// left out of the knots.
+pub fn incubation_from_dif(
+    points: &[RatePoint],
+    young: f64,
+    strength: f64,
+) -> Result<TimeLaw, LawError> {
+    let t_c = |q: &RatePoint| time_to_strength(young, strength, q.strain_rate);
+    knots(
+        points,
+        |q| {
+            if q.dif <= 2.0 {
+                2.0 * (q.dif - 1.0) * t_c(q)
+            } else {
+                q.dif * q.dif * t_c(q) / 2.0
+            }
+        },
+        |q, t| dif_linear(&TimeLaw::Constant(t), t_c(q)),
+    )
+}
+
+/// The relaxation law t_rel(σ_int/Y) from dynamic yield DIFs Y_dyn/Y of one
+/// mode, by the steady overstress of K-DIF2 point by point:
+/// t_rel(Y_dyn/Y) = (Y_dyn − Y)/(E_eff ε̇), with `yield_stress` the mode's
+/// quasi-static uniaxial yield and `effective_modulus` its E_eff.
+pub fn relaxation_from_dif(
+    points: &[RatePoint],
+    effective_modulus: f64,
+    yield_stress: f64,
+) -> Result<TimeLaw, LawError> {
+    knots(
+        points,
+        |q| (q.dif - 1.0) * yield_stress / (effective_modulus * q.strain_rate),
+        |q, t| 1.0 + effective_modulus * q.strain_rate * t / yield_stress,
+    )
 }
 
 /// The time of nucleation under a history of the ratio x(t) = σ_eq/σ_c
