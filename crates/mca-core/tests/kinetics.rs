@@ -229,7 +229,7 @@ fn scattered_run(kinetics: Kinetics) -> (Vec<u64>, Vec<PairState>, u64) {
         .chain(s.elements.pos.iter().flat_map(|p| p.to_array()))
         .map(f64::to_bits)
         .collect();
-    (bits, s.pairs.state.clone(), s.broken_pairs as u64)
+    (bits, s.pairs.state.clone(), s.broken_pairs)
 }
 
 #[test]
