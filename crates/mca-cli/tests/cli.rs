@@ -38,12 +38,19 @@ const BAD: &[(&str, &str)] = &[
     ("negative-friction", "negative-friction.toml:5: material.friction = -0.3: must not be negative"),
     ("kinetics-unresolved", "kinetics-unresolved.toml:11: material.kinetics.incubation_time = \"0.2 us\": is not resolved by the time step 40.25 ns: it needs Δt ≤ incubation_time/20 = 10 ns, 4.0 times smaller; lower run.time_step_factor to 0.037 or the element size"),
     ("plane-cylinder", "plane-cylinder.toml:9: specimen.shape = \"cylinder\": is a 3D shape; in 2D use \"box\" (a rectangle) or \"disc\""),
-    ("test-unknown-kind", "test-unknown-kind.toml:24: test.kind = \"torsion\": must be one of \"uniaxial-compression\", \"uniaxial-tension\", \"confined-compression\", \"brazilian\", \"shear\""),
+    ("test-unknown-kind", "test-unknown-kind.toml:24: test.kind = \"torsion\": must be one of \"uniaxial-compression\", \"uniaxial-tension\", \"confined-compression\", \"brazilian\", \"shear\", \"shpb\""),
     ("test-with-boundary", "test-with-boundary.toml:23: test: sets up the loading and the end of the run itself; remove [[boundary]] (or the [test])"),
     ("test-confined-without-pressure", "test-confined-without-pressure.toml:23: test.confining_pressure: missing key `confining_pressure` for kind = \"confined-compression\""),
     ("test-brazilian-on-a-box", "test-brazilian-on-a-box.toml:23: test.kind: \"brazilian\" needs specimen.shape = \"disc\" (not periodic)"),
     ("test-negative-rate", "test-negative-rate.toml:25: test.rates = -100: every rate must be positive"),
     ("test-stop-drop-one", "test-stop-drop-one.toml:26: test.stop_drop = 1: must be at least 0 (0: run to max_strain) and below 1"),
+    ("shpb-missing-bar-key", "shpb-missing-bar-key.toml:16: test.incident_bar: missing key `density`"),
+    ("shpb-negative-velocity", "shpb-negative-velocity.toml:23: test.striker.velocity = \"-5 m/s\": must be positive"),
+    ("shpb-zero-bar-length", "shpb-zero-bar-length.toml:20: test.incident_bar.length = \"0 m\": must be positive"),
+    ("shpb-pulse-too-long", "shpb-pulse-too-long.toml:12: test.striker.length: the incident pulse lasts 792.5 us, longer than the 198.1 us between the incident and the reflected wave at the incident bar's gauge (499.9 mm from the specimen): they would overlap there; place the gauge farther from the specimen (test.incident_bar.gauge, at least 2 m) or shorten the pulse"),
+    ("shpb-duration-too-long", "shpb-duration-too-long.toml:12: test.duration: 1 ms is longer than the bars allow: echoes from their far ends reach the specimen or a gauge 198.2 us after the incident front (2(length − gauge)/c of the shorter bar)"),
+    ("shpb-unreadable-pulse", "shpb-unreadable-pulse.toml:24: test.pulse.file = \"no-such-pulse.csv\": cannot be read: No such file or directory (os error 2)"),
+    ("shpb-with-rates", "shpb-with-rates.toml:15: test.rates = [...]: does not apply to kind = \"shpb\": it is swept over striker velocities, test.velocities"),
     ("hardening-table-not-increasing", "hardening-table-not-increasing.toml:8: material.plasticity.hardening_table.plastic_strain = [0.0, 0.02, 0.01]: must start at 0 and increase strictly"),
 ];
 
@@ -499,7 +506,7 @@ fn a_damaged_or_foreign_checkpoint_is_refused() {
                 b[16..20].copy_from_slice(&7u32.to_le_bytes());
                 b
             },
-            format!("error: {cp}: checkpoint format version 7; this mca reads version 1 only (resume it with the mca that wrote it, or start the run again)\n"),
+            format!("error: {cp}: checkpoint format version 7; this mca reads version 2 only (resume it with the mca that wrote it, or start the run again)\n"),
         ),
         (
             good[..good.len() - 100].to_vec(),

@@ -133,6 +133,9 @@ pub struct Options {
     pub strain_rate: Option<f64>,
     /// Elements across the specimen's width, instead of the element size.
     pub resolution: Option<f64>,
+    /// The striker velocity of an SHPB `[test]`, instead of the file's
+    /// [m/s].
+    pub striker_velocity: Option<f64>,
 }
 
 /// Read, validate and build a scenario. `file` names it in messages.
@@ -144,6 +147,9 @@ pub fn build(text: &str, file: &str) -> Result<Built, ScenarioError> {
 pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, ScenarioError> {
     let mut sf = parse(text, file)?;
     let mut c = Checker::new(text);
+    let scenario_dir = std::path::Path::new(file)
+        .parent()
+        .unwrap_or(std::path::Path::new(""));
 
     // Material.
     let m = sf.material.get_ref().clone();
@@ -376,7 +382,11 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
     let test = sf
         .test
         .as_ref()
-        .and_then(|t| crate::protocol::parse(&mut c, t, plane));
+        .and_then(|t| crate::protocol::parse(&mut c, t, plane, scenario_dir));
+    let mut test = test;
+    if let (Some(p), Some(t)) = (test.as_mut(), &sf.test) {
+        crate::protocol::resolve_shpb(&mut c, t, p, options.striker_velocity);
+    }
     if let Some(t) = &sf.test {
         for (present, what) in [
             (!sf.boundary.is_empty(), "[[boundary]]"),
@@ -594,6 +604,15 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
             .strain_rate
             .or(params.strain_rate)
             .or(params.rates.first().copied());
+        // An SHPB test has no strain rate of its own: the plan takes the
+        // bound of the pulse's.
+        let shpb = kind == mca_lab::protocol::TestKind::Shpb;
+        let (estimate, requested) = if shpb {
+            let (e, r) = crate::protocol::shpb_estimates(params, &material, length);
+            (Some(e), Some(r))
+        } else {
+            (estimate, requested)
+        };
         match (estimate, requested) {
             (None, _) => c.problem(
                 t.span(),
@@ -645,17 +664,26 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
                         }
                     }
                 }
-                notes.extend(crate::protocol::inertia_warning(
-                    rate.simulated,
-                    rate.transits,
-                ));
-                let ramp = params
-                    .ramp
-                    .unwrap_or((10.0 * transit).min(0.2 * est / rate.simulated));
-                let max_strain = params
-                    .max_strain
-                    .unwrap_or(crate::protocol::MAX_STRAIN_FACTOR * est)
-                    .min(0.5);
+                // (An SHPB's rate is only a bound; its run measures it.)
+                if !shpb {
+                    notes.extend(crate::protocol::inertia_warning(
+                        rate.simulated,
+                        rate.transits,
+                    ));
+                }
+                let ramp = match &params.shpb {
+                    Some(sh) => sh.pulse.shaper,
+                    None => params
+                        .ramp
+                        .unwrap_or((10.0 * transit).min(0.2 * est / rate.simulated)),
+                };
+                let max_strain = match &params.shpb {
+                    Some(_) => params.max_strain.unwrap_or(0.5),
+                    None => params
+                        .max_strain
+                        .unwrap_or(crate::protocol::MAX_STRAIN_FACTOR * est),
+                }
+                .min(0.5);
                 test_setup = Some(crate::protocol::TestSetup {
                     params: params.clone(),
                     rate,
@@ -665,6 +693,7 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
                     max_strain,
                     notes,
                     kinetics,
+                    shpb: None,
                 });
             }
         }
@@ -797,6 +826,7 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
     let mut max_ramp = 0.0f64;
     let mut test_measures = None;
     let mut test_length = None;
+    let mut shpb_run = None;
     if let (Some(ts), Some(t)) = (&test_setup, &sf.test) {
         let la = crate::protocol::load_axis(&ts.params, &shape, axis_default, plane);
         test_measures = crate::protocol::setup(
@@ -815,7 +845,17 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
             return Err(c.finish(file).unwrap_err());
         }
         max_ramp = ts.ramp;
+        if let Some(m) = &test_measures {
+            shpb_run = crate::protocol::shpb_setup(&mut c, t.span(), ts, m, &sim, &material, la);
+            if ts.params.shpb.is_some() && shpb_run.is_none() {
+                return Err(c.finish(file).unwrap_err());
+            }
+        }
         test_length = Some(shape.extent()[la.index()]);
+    }
+
+    if let (Some(ts), Some(r)) = (test_setup.as_mut(), &shpb_run) {
+        ts.shpb = Some(r.clone());
     }
 
     // Boundaries.
@@ -1104,6 +1144,10 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
 
     // Length of the run.
     let n_steps = match (duration, stop_strain, &test_setup) {
+        (_, _, Some(_)) if shpb_run.is_some() => {
+            let d = shpb_run.as_ref().map(|r| r.duration).unwrap_or(0.0);
+            (d / sim.dt).ceil() as u64
+        }
         (_, _, Some(ts)) => {
             // Strain at time t after a sine ramp: ε̇ (t − t_r (1 − 2/π)).
             let t_end =
@@ -1236,12 +1280,16 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
         if let (Some(ts), Some(t)) = (&test_setup, sf.test.as_mut()) {
             let t = t.get_mut();
             let p = &ts.params;
-            t.strain_rate = Some(sp(num(ts.rate.requested)));
+            if let Some(sh) = &p.shpb {
+                crate::protocol::resolve_shpb_section(t, sh);
+            } else {
+                t.strain_rate = Some(sp(num(ts.rate.requested)));
+                t.ramp = Some(sp(num(ts.ramp)));
+            }
             t.platens = Some(sp(if p.bonded { "bonded" } else { "free-slip" }.to_string()));
             if p.kind == mca_lab::protocol::TestKind::ConfinedCompression {
                 t.confining_pressure = Some(sp(num(p.pressure)));
             }
-            t.ramp = Some(sp(num(ts.ramp)));
             t.stop_drop = Some(sp(num(p.stop_drop)));
             t.max_strain = Some(sp(num(ts.max_strain)));
             t.time_scaling = Some(p.time_scaling);
@@ -1283,6 +1331,7 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
             .filter(|d| *d > 0.0),
         fit_band: test_setup.as_ref().map(|_| (0.1, 0.5)),
         fragments: can_break,
+        shpb: shpb_run.as_ref().map(|r| r.setup.clone()),
         history_every: every,
         frames: frames.max(0) as u64,
         pair_frames,

@@ -6,7 +6,8 @@
 //! checksum (u64), then the payload: bincode of the simulation (elements,
 //! pairs with their plastic, incubation and breaking state, contacts, the
 //! cell, drivers and loads, counters, energy accounts), the run loop's
-//! progress and the output writer's cursors. The scratch of the step is
+//! progress (with what the bars of an SHPB test carried so far) and the
+//! output writer's cursors. Version 2 added the SHPB record. The scratch of the step is
 //! rebuilt on loading.
 
 use mca_core::Simulation;
@@ -19,7 +20,7 @@ pub const FILE: &str = "checkpoint.mca";
 /// First bytes of every checkpoint.
 pub const MAGIC: &[u8; 16] = b"mca-checkpoint\n\0";
 /// The format this build writes and reads.
-pub const VERSION: u32 = 1;
+pub const VERSION: u32 = 2;
 
 /// Where the output files stood at the checkpoint.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]

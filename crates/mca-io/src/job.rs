@@ -152,7 +152,7 @@ pub fn execute_with(
     let outcome = pool
         .install(|| plan.run_from(start, &mut keep, control))
         .map_err(|e| io(&format!("writing outputs in {} failed", dir.display()), e))?;
-    let curve = std::mem::take(&mut keep.curve);
+    let mut curve = std::mem::take(&mut keep.curve);
     writer
         .finish(fracture)
         .map_err(|e| io(&format!("writing outputs in {} failed", dir.display()), e))?;
@@ -200,6 +200,23 @@ pub fn execute_with(
     }
     for (k, v) in &outcome.measured {
         summary[k] = serde_json::json!(v);
+    }
+    if let (Some(a), Some(setup)) = (&outcome.shpb, &plan.shpb) {
+        crate::shpb::write(dir, a).map_err(|e| io("cannot write the SHPB signals", e))?;
+        let extra = crate::shpb::summary(setup, a);
+        summary["in_equilibrium"] = extra["in_equilibrium"].clone();
+        if let Some(v) = extra.get("striker_velocity_m_per_s") {
+            summary["striker_velocity_m_per_s"] = v.clone();
+        }
+        summary["shpb"] = extra;
+        // The laboratory's stress–strain curve.
+        let f = &a.faces;
+        curve = f
+            .strain_three_wave
+            .iter()
+            .zip(&f.stress_three_wave)
+            .map(|(e, s)| (*e, *s))
+            .collect();
     }
     if plan.fragments {
         let masses: Vec<f64> = outcome.fragments.iter().map(|f| f.mass).collect();

@@ -13,5 +13,6 @@ pub mod output;
 pub mod plot;
 pub mod protocol;
 pub mod scenario;
+pub mod shpb;
 pub mod units;
 pub mod vtu;

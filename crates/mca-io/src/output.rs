@@ -10,7 +10,7 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 /// Files a run writes, so that `--force` removes only these.
-pub const OUTPUT_NAMES: [&str; 9] = [
+pub const OUTPUT_NAMES: [&str; 13] = [
     "history.csv",
     "cracks.csv",
     "fragments.csv",
@@ -20,6 +20,10 @@ pub const OUTPUT_NAMES: [&str; 9] = [
     "summary.json",
     "scenario.resolved.toml",
     "checkpoint.mca",
+    "bars.csv",
+    "bars.png",
+    "shpb.csv",
+    "shpb.png",
 ];
 
 /// Writes a run's outputs into a directory.

@@ -551,11 +551,13 @@ fn plot(
         (x0, x1 + 0.02 * (x1 - x0))
     };
     let ymax = all.iter().fold(0.0f64, |m, p| m.max(p.1)) * 1.08;
-    let ymin = all
-        .iter()
-        .fold(f64::INFINITY, |m, p| m.min(p.1))
-        .min(0.0f64.max(ymax * 0.0))
-        * 0.95;
+    let lowest = all.iter().fold(f64::INFINITY, |m, p| m.min(p.1));
+    // Negative data get the same margin below as positive data above.
+    let ymin = if lowest < 0.0 {
+        lowest * 1.08
+    } else {
+        lowest.min(0.0) * 0.95
+    };
     let (pw, ph) = (w as f64 - l - r, h as f64 - t - b);
     let px = |x: f64| {
         let u = if log_x { x.log10() } else { x };

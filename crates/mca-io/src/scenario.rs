@@ -362,7 +362,7 @@ pub struct MeasureSection {
 #[serde(deny_unknown_fields)]
 pub struct TestSection {
     /// "uniaxial-compression", "uniaxial-tension", "confined-compression",
-    /// "brazilian" or "shear".
+    /// "brazilian", "shear" or "shpb".
     pub kind: Spanned<String>,
     /// Nominal strain rate (axial; diametral for the Brazilian test;
     /// engineering shear for shear).
@@ -406,6 +406,101 @@ pub struct TestSection {
     /// Elements across the specimen's width (sets the element size).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub resolution: Option<Q>,
+    /// SHPB: the incident bar.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub incident_bar: Option<Spanned<BarSection>>,
+    /// SHPB: the transmitted bar (default: as the incident bar).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub transmitted_bar: Option<Spanned<BarSection>>,
+    /// SHPB: the striker that makes the incident pulse.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub striker: Option<Spanned<StrikerSection>>,
+    /// SHPB: a prescribed incident pulse instead of a striker.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pulse: Option<Spanned<PulseSection>>,
+    /// SHPB: rise time given to the pulse by a pulse shaper.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pulse_shaper: Option<Q>,
+    /// SHPB: striker velocities of `mca sweep` when `--velocities` is not
+    /// given.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub velocities: Option<Spanned<Vec<Quantity>>>,
+    /// SHPB: simulated time after the incident front reaches the specimen.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub duration: Option<Q>,
+    /// SHPB: quasi-static strength the DIF of a sweep is taken against
+    /// (default: the peak at the lowest velocity).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reference_strength: Option<Q>,
+}
+
+/// `[test.incident_bar]`, `[test.transmitted_bar]`: an elastic bar of an
+/// SHPB.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct BarSection {
+    /// Young's modulus.
+    pub youngs_modulus: Q,
+    /// Density.
+    pub density: Q,
+    /// Diameter.
+    pub diameter: Q,
+    /// Length.
+    pub length: Q,
+    /// Distance of the strain gauge from the specimen end (default: half
+    /// the length).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gauge: Option<Q>,
+}
+
+/// `[test.striker]`: the striker bar of an SHPB.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct StrikerSection {
+    /// Impact velocity (or the sweep's `velocities`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub velocity: Option<Q>,
+    /// Length.
+    pub length: Q,
+    /// Young's modulus (default: the incident bar's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub youngs_modulus: Option<Q>,
+    /// Density (default: the incident bar's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub density: Option<Q>,
+    /// Diameter (default: the incident bar's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub diameter: Option<Q>,
+}
+
+/// `[test.pulse]`: a prescribed incident pulse of an SHPB.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct PulseSection {
+    /// "trapezoid", "half-sine" or "table".
+    pub shape: Spanned<String>,
+    /// Compressive stress of the plateau or peak (trapezoid, half-sine).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub amplitude: Option<Q>,
+    /// Duration (trapezoid, half-sine).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub duration: Option<Q>,
+    /// Rise time (trapezoid).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rise: Option<Q>,
+    /// Fall time (trapezoid; default: the rise time).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fall: Option<Q>,
+    /// CSV file of time [s] and incident strain (table), relative to the
+    /// scenario file.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub file: Option<Spanned<String>>,
+    /// Times [s] of an inline table.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time: Option<Spanned<Vec<f64>>>,
+    /// Incident strains of an inline table (tension positive).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub strain: Option<Spanned<Vec<f64>>>,
 }
 
 /// A scenario file as written.

@@ -6,6 +6,7 @@
 
 pub mod protocol;
 pub mod run;
+pub mod shpb;
 
 pub use run::{Control, Measures, Observer, Outcome, Plan, Progress, Row, WaveProbe};
 pub mod calibrate;

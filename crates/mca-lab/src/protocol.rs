@@ -22,24 +22,29 @@ pub enum TestKind {
     Brazilian,
     /// Simple shear of a periodic cell, v_x = γ̇ y.
     Shear,
+    /// Split Hopkinson pressure bar: the specimen between an incident and a
+    /// transmitted elastic bar, loaded by the incident pulse.
+    Shpb,
 }
 
 impl TestKind {
     /// The names of the scenario key `test.kind`, in the order of [`TestKind::ALL`].
-    pub const NAMES: [&'static str; 5] = [
+    pub const NAMES: [&'static str; 6] = [
         "uniaxial-compression",
         "uniaxial-tension",
         "confined-compression",
         "brazilian",
         "shear",
+        "shpb",
     ];
     /// Every kind.
-    pub const ALL: [TestKind; 5] = [
+    pub const ALL: [TestKind; 6] = [
         TestKind::UniaxialCompression,
         TestKind::UniaxialTension,
         TestKind::ConfinedCompression,
         TestKind::Brazilian,
         TestKind::Shear,
+        TestKind::Shpb,
     ];
 
     /// The kind called `name`.
@@ -68,7 +73,8 @@ impl TestKind {
 /// failure, the shear test the shear stress, the Brazilian test the tensile
 /// strength. `None` if the material has neither model.
 ///
-/// Paths (tension positive): uniaxial σ = diag(0, 0, ∓S); confined
+/// Paths (tension positive): uniaxial σ = diag(0, 0, ∓S) (the SHPB is
+/// uniaxial compression); confined
 /// σ = diag(−p, −p, −S) with S ≥ p, so σ_int = S − p and
 /// σ_mean = −(2p + S)/3; shear σ_xy = τ, σ_int = √3 τ, σ_mean = 0. Then
 /// * fracture, σ_eq = ½(ψ+1)σ_int + (3/2)(ψ−1)σ_mean = σ_c:
@@ -82,7 +88,7 @@ pub fn element_strength(material: &Material, kind: TestKind, pressure: f64) -> O
     let fracture = material.fracture.as_ref().map(|f| {
         let (sc, st, psi) = (f.compressive_strength, f.tensile_strength, f.psi());
         match kind {
-            TestKind::UniaxialCompression => sc,
+            TestKind::UniaxialCompression | TestKind::Shpb => sc,
             TestKind::UniaxialTension | TestKind::Brazilian => st,
             TestKind::ConfinedCompression => sc + 0.5 * p * (3.0 * psi - 1.0),
             TestKind::Shear => 2.0 * sc / (s3 * (psi + 1.0)),
@@ -91,7 +97,7 @@ pub fn element_strength(material: &Material, kind: TestKind, pressure: f64) -> O
     let yielding = material.plasticity.as_ref().map(|pl| {
         let (y, a) = (pl.yield_at(0.0).0, pl.alpha);
         match kind {
-            TestKind::UniaxialCompression => y / (1.0 - a),
+            TestKind::UniaxialCompression | TestKind::Shpb => y / (1.0 - a),
             TestKind::UniaxialTension | TestKind::Brazilian => y / (1.0 + a),
             TestKind::ConfinedCompression => (y + p * (1.0 + 2.0 * a)) / (1.0 - a),
             TestKind::Shear => y / s3,

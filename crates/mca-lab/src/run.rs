@@ -78,6 +78,9 @@ pub struct Plan {
     pub fit_band: Option<(f64, f64)>,
     /// Label the fragments at the end.
     pub fragments: bool,
+    /// The bars of a split Hopkinson pressure bar test, which drive the
+    /// two face layers.
+    pub shpb: Option<crate::shpb::Setup>,
 }
 
 /// One row of history.
@@ -154,6 +157,8 @@ pub struct Progress {
     pub first_break: Option<(f64, f64)>,
     /// Wall time spent before this session [s].
     pub wall_time: f64,
+    /// What the bars of an SHPB test carried so far.
+    pub shpb: Option<crate::shpb::FaceRecord>,
 }
 
 /// When a run checkpoints, and whether it must stop.
@@ -189,6 +194,8 @@ pub struct Outcome {
     /// The run was stopped from outside after writing a checkpoint; the
     /// measurements are not taken.
     pub interrupted: bool,
+    /// The signals and analysis of an SHPB test.
+    pub shpb: Option<crate::shpb::Analysis>,
 }
 
 impl Plan {
@@ -260,6 +267,10 @@ impl Plan {
     pub fn start(&self) -> Progress {
         Progress {
             gauge0: self.gauge(&self.sim),
+            shpb: self.shpb.as_ref().map(|_| crate::shpb::FaceRecord {
+                dt: self.sim.dt,
+                ..Default::default()
+            }),
             ..Default::default()
         }
     }
@@ -292,6 +303,7 @@ impl Plan {
             mut band_at_peak,
             mut first_break,
             wall_time: wall_before,
+            mut shpb,
         } = progress;
         let first_step = self.sim.steps;
         let mut last_checkpoint = (self.sim.steps, std::time::Instant::now());
@@ -334,6 +346,7 @@ impl Plan {
                     band_at_peak,
                     first_break,
                     wall_time: wall_before + start.elapsed().as_secs_f64(),
+                    shpb: shpb.clone(),
                 };
                 obs.checkpoint(&self.sim, &p)?;
                 last_checkpoint = (step, std::time::Instant::now());
@@ -395,6 +408,9 @@ impl Plan {
             }
             if last {
                 break;
+            }
+            if let (Some(setup), Some(rec)) = (&self.shpb, shpb.as_mut()) {
+                setup.couple(&mut self.sim, rec);
             }
             self.sim.step();
             {
@@ -520,6 +536,31 @@ impl Plan {
                 measured.insert("strain_at_peak".to_string(), e);
             }
         }
+        let shpb = match (&self.shpb, &shpb) {
+            (Some(setup), Some(rec)) => {
+                let a = setup.shpb.analyse(rec);
+                let s = &a.summary;
+                for (k, v) in [
+                    ("peak_stress_pa", s.peak_stress),
+                    ("strain_at_peak", s.strain_at_peak),
+                    ("time_at_peak_s", s.peak_time),
+                    ("strain_rate_per_s", s.mean_strain_rate),
+                    ("mean_strain_rate_per_s", s.mean_strain_rate),
+                    ("equilibrium_window_start_s", s.window_start),
+                    ("equilibrium_ratio", s.equilibrium_ratio),
+                    ("face_equilibrium_ratio", s.face_equilibrium_ratio),
+                    ("peak_stress_one_wave_pa", s.peak_stress_one_wave),
+                    ("peak_face_stress_pa", s.peak_face_stress),
+                    ("reflected_ratio", s.reflected_ratio),
+                    ("transmitted_ratio", s.transmitted_ratio),
+                    ("wave_transits_to_failure", s.peak_time / setup.transit_time),
+                ] {
+                    measured.insert(k.to_string(), v);
+                }
+                Some(a)
+            }
+            _ => None,
+        };
         let (fragment_of, fragments) = if self.fragments {
             mca_core::fragments::label(&self.sim)
         } else {
@@ -553,6 +594,7 @@ impl Plan {
             measured,
             stop_reason,
             fault,
+            shpb,
         })
     }
 }
