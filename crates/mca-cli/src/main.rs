@@ -78,6 +78,10 @@ enum Command {
         /// 1/s) [default: the scenario's test.rates].
         #[arg(long)]
         rates: Option<String>,
+        /// For an SHPB `[test]`: say what these striker velocities give
+        /// (comma-separated, m/s) [default: the scenario's test.velocities].
+        #[arg(long)]
+        velocities: Option<String>,
         /// Elements across the specimen's width.
         #[arg(long)]
         resolution: Option<f64>,
@@ -91,6 +95,11 @@ enum Command {
         /// test.rates].
         #[arg(long)]
         rates: Option<String>,
+        /// For an SHPB `[test]`, striker velocities instead of rates,
+        /// comma-separated, in m/s [default: the scenario's
+        /// test.velocities].
+        #[arg(long)]
+        velocities: Option<String>,
         /// Output directory [default: out/<scenario name>].
         #[arg(long)]
         out: Option<PathBuf>,
@@ -187,16 +196,18 @@ fn main() -> ExitCode {
         Command::Check {
             scenario,
             rates,
+            velocities,
             resolution,
-        } => check(&scenario, rates, resolution),
+        } => check(&scenario, rates, velocities, resolution),
         Command::Sweep {
             scenario,
             rates,
+            velocities,
             out,
             jobs,
             resolution,
             force,
-        } => sweep(&scenario, rates, out, jobs, resolution, force),
+        } => sweep(&scenario, rates, velocities, out, jobs, resolution, force),
         Command::Calibrate { data, out, force } => calibrate(&data, out, force),
     };
     match result {
@@ -470,6 +481,90 @@ fn parse_rates(text: &str) -> Result<Vec<f64>, Fail> {
     Ok(out)
 }
 
+/// Parse `--velocities`: comma-separated positive striker velocities in
+/// m/s (a unit such as "mm/ms" may follow a number).
+fn parse_velocities(text: &str) -> Result<Vec<f64>, Fail> {
+    let parts: Vec<&str> = text
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .collect();
+    if parts.is_empty() {
+        return Err(bad_input(format!(
+            "--velocities \"{text}\": must list at least one striker velocity, e.g. --velocities 5,10,20"
+        )));
+    }
+    let mut out = Vec::new();
+    for p in parts {
+        let v = match p.parse::<f64>() {
+            Ok(v) => v,
+            Err(_) => mca_io::units::parse_quantity(p, Dim::Velocity)
+                .map_err(|e| bad_input(format!("--velocities: {e}")))?,
+        };
+        if !(v > 0.0 && v.is_finite()) {
+            return Err(bad_input(format!(
+                "--velocities: \"{p}\" is not positive: every striker velocity must be a positive speed in m/s"
+            )));
+        }
+        out.push(v);
+    }
+    Ok(out)
+}
+
+/// What a sweep varies: strain rates, or the striker velocities of an
+/// SHPB test.
+#[derive(Clone, Copy, PartialEq)]
+enum Swept {
+    Rates,
+    Velocities,
+}
+
+impl Swept {
+    fn dim(self) -> Dim {
+        match self {
+            Swept::Rates => Dim::Rate,
+            Swept::Velocities => Dim::Velocity,
+        }
+    }
+
+    fn dir_name(self, v: f64) -> String {
+        match self {
+            Swept::Rates => rate_dir_name(v),
+            Swept::Velocities => format!("velocity_{v:e}_m_per_s"),
+        }
+    }
+
+    /// What the runs are called in messages.
+    fn what(self) -> &'static str {
+        match self {
+            Swept::Rates => "rate",
+            Swept::Velocities => "striker velocity",
+        }
+    }
+}
+
+/// The message for a rate flag given to an SHPB test, or a velocity flag
+/// to another.
+fn refuse_flags(
+    kind: mca_lab::protocol::TestKind,
+    rates: bool,
+    velocities: bool,
+) -> Result<(), Fail> {
+    let shpb = kind == mca_lab::protocol::TestKind::Shpb;
+    if shpb && rates {
+        return Err(bad_input(
+            "--rates: a \"shpb\" test is loaded by its striker, not at a strain rate: give striker velocities with --velocities (m/s)",
+        ));
+    }
+    if !shpb && velocities {
+        return Err(bad_input(format!(
+            "--velocities: applies only to kind = \"shpb\"; this \"{}\" test is swept over strain rates (--rates)",
+            kind.name()
+        )));
+    }
+    Ok(())
+}
+
 fn calibrate(path: &Path, out: Option<PathBuf>, force: bool) -> Result<(), Fail> {
     use mca_lab::calibrate::Mode;
     let name = path.display().to_string();
@@ -618,16 +713,26 @@ fn mode_name(m: mca_lab::calibrate::Mode) -> &'static str {
     }
 }
 
-fn check(scenario: &Path, rates: Option<String>, resolution: Option<f64>) -> Result<(), Fail> {
+fn check(
+    scenario: &Path,
+    rates: Option<String>,
+    velocities: Option<String>,
+    resolution: Option<f64>,
+) -> Result<(), Fail> {
     let resolution = check_resolution(resolution)?;
     let rates = rates.map(|r| parse_rates(&r)).transpose()?;
+    let velocities = velocities.map(|v| parse_velocities(&v)).transpose()?;
     let options = mca_io::build::Options {
         resolution,
         strain_rate: rates.as_ref().map(|r| r[0]),
+        striker_velocity: velocities.as_ref().map(|v| v[0]),
         ..Default::default()
     };
     let built =
         mca_io::build::build_file_with(scenario, options).map_err(|e| bad_input(e.to_string()))?;
+    if let Some(t) = &built.test {
+        refuse_flags(t.params.kind, rates.is_some(), velocities.is_some())?;
+    }
     let p = &built.plan;
     let sim = &p.sim;
     let n = sim.elements.len() as f64;
@@ -685,7 +790,9 @@ fn check(scenario: &Path, rates: Option<String>, resolution: Option<f64>) -> Res
             if driven { ", driven" } else { "" }
         );
     }
-    if let Some(t) = &built.test {
+    if let Some(t) = built.test.as_ref().filter(|t| t.shpb.is_some()) {
+        check_shpb(t, velocities);
+    } else if let Some(t) = &built.test {
         let pr = &t.params;
         println!(
             "test: {} ({} platens), estimated failure strain {:.2e}, one wave transit {}",
@@ -739,6 +846,72 @@ fn check(scenario: &Path, rates: Option<String>, resolution: Option<f64>) -> Res
     Ok(())
 }
 
+/// What `mca check` says of an SHPB test: the bars, the pulse, the
+/// specimen between them, the coupling and the run's window.
+fn check_shpb(t: &mca_io::protocol::TestSetup, velocities: Option<Vec<f64>>) {
+    let Some(r) = &t.shpb else { return };
+    let s = &r.setup.shpb;
+    let q = format_quantity;
+    for (name, b) in [("incident", &s.incident), ("transmitted", &s.transmitted)] {
+        println!(
+            "{name} bar: E {}, density {}, diameter {}, length {}, gauge {} from the specimen; wave speed {}, impedance {:.4e} kg/s",
+            q(b.youngs_modulus, Dim::Pressure),
+            q(b.density, Dim::Density),
+            q(b.diameter, Dim::Length),
+            q(b.length, Dim::Length),
+            q(b.gauge, Dim::Length),
+            q(b.wave_speed(), Dim::Velocity),
+            b.impedance()
+        );
+    }
+    let b1 = &s.incident;
+    let what = match &s.pulse.shape {
+        mca_lab::shpb::PulseShape::Striker(st) => format!(
+            "striker {} long at {}",
+            q(st.length, Dim::Length),
+            q(st.velocity, Dim::Velocity)
+        ),
+        mca_lab::shpb::PulseShape::Trapezoid { .. } => "trapezoid".into(),
+        mca_lab::shpb::PulseShape::HalfSine { .. } => "half-sine".into(),
+        mca_lab::shpb::PulseShape::Table { time, .. } => format!("table of {} points", time.len()),
+    };
+    println!(
+        "pulse: {what}: incident stress {}, {} long, pulse shaper {}",
+        q(s.pulse.peak(b1), Dim::Pressure),
+        q(s.pulse.duration(b1), Dim::Time),
+        q(s.pulse.shaper, Dim::Time)
+    );
+    println!(
+        "specimen between the bars: {} long (between the driven layers), area {:.4e} m2, P-wave transit {}; P-wave impedance over the bars' {:.3}",
+        q(s.specimen_length, Dim::Length),
+        s.specimen_area,
+        q(r.setup.transit_time, Dim::Time),
+        r.specimen_impedance / b1.impedance()
+    );
+    println!(
+        "run: {} after the incident front reaches the specimen (the bars' echoes arrive after {}); coupling k Δt / Z = {:.3} (incident), {:.3} (transmitted), stable below 2",
+        q(r.duration, Dim::Time),
+        q(s.window(), Dim::Time),
+        r.coupling[0],
+        r.coupling[1]
+    );
+    let list = velocities.unwrap_or_else(|| {
+        t.params
+            .shpb
+            .as_ref()
+            .map(|p| p.velocities.clone())
+            .unwrap_or_default()
+    });
+    for v in list {
+        for line in t.describe_velocity(v) {
+            println!("{line}");
+        }
+    }
+    for n in &t.notes {
+        println!("note: {n}");
+    }
+}
+
 /// One rate of a sweep, once run.
 struct RateRun {
     requested: f64,
@@ -753,37 +926,72 @@ fn rate_dir_name(rate: f64) -> String {
 fn sweep(
     scenario: &Path,
     rates: Option<String>,
+    velocities: Option<String>,
     out: Option<PathBuf>,
     jobs: Option<usize>,
     resolution: Option<f64>,
     force: bool,
 ) -> Result<(), Fail> {
-    use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
-    use std::sync::Mutex;
     let resolution = check_resolution(resolution)?;
     let rates = rates.map(|r| parse_rates(&r)).transpose()?;
+    let velocities = velocities.map(|v| parse_velocities(&v)).transpose()?;
     let name = scenario.display().to_string();
     let text = std::fs::read_to_string(scenario)
         .map_err(|e| bad_input(format!("{name}: cannot be read: {e}")))?;
-    let build = |rate: Option<f64>| {
+    // The mode is the test's: rates, or the striker velocities of an SHPB.
+    let build = |value: Option<f64>, swept: Swept| {
+        let (strain_rate, striker_velocity) = match swept {
+            Swept::Rates => (value, None),
+            Swept::Velocities => (None, value),
+        };
         mca_io::build::build_with(
             &text,
             &name,
             mca_io::build::Options {
                 resolution,
-                strain_rate: rate,
+                strain_rate,
+                striker_velocity,
                 ..Default::default()
             },
         )
         .map_err(|e| bad_input(e.to_string()))
     };
     // Validate once, at the first rate asked for.
-    let first = build(rates.as_ref().map(|r| r[0]))?;
+    let first = build(rates.as_ref().map(|r| r[0]), Swept::Rates)?;
     let Some(test) = first.test.clone() else {
         return Err(bad_input(format!(
             "{name}: has no [test] section; `mca sweep` runs a standard test at several rates (see docs/guide.md)"
         )));
     };
+    refuse_flags(test.params.kind, rates.is_some(), velocities.is_some())?;
+    if let Some(sh) = &test.params.shpb {
+        let mut v = match velocities {
+            Some(v) => v,
+            None if !sh.velocities.is_empty() => sh.velocities.clone(),
+            None => {
+                return Err(bad_input(format!(
+                    "--velocities is needed: the [test] of {name} has no `velocities` list"
+                )))
+            }
+        };
+        v.sort_by(f64::total_cmp);
+        v.dedup();
+        // Validate at the first velocity too (a prescribed pulse refuses
+        // velocities here).
+        build(Some(v[0]), Swept::Velocities)?;
+        drop(first);
+        return sweep_runs(
+            scenario,
+            &name,
+            v,
+            out,
+            jobs,
+            force,
+            &test,
+            Swept::Velocities,
+            &|v| build(v, Swept::Velocities),
+        );
+    }
     let mut rates = match rates {
         Some(r) => r,
         None if !test.params.rates.is_empty() => test.params.rates.clone(),
@@ -805,10 +1013,44 @@ fn sweep(
         rates.sort_by(f64::total_cmp);
     }
     drop(first);
+    sweep_runs(
+        scenario,
+        &name,
+        rates,
+        out,
+        jobs,
+        force,
+        &test,
+        Swept::Rates,
+        &|v| build(v, Swept::Rates),
+    )
+}
+
+/// Run the sweep's values (rates or striker velocities), in parallel,
+/// and write its outputs.
+#[allow(clippy::too_many_arguments)]
+fn sweep_runs(
+    scenario: &Path,
+    name: &str,
+    rates: Vec<f64>,
+    out: Option<PathBuf>,
+    jobs: Option<usize>,
+    force: bool,
+    test: &mca_io::protocol::TestSetup,
+    swept: Swept,
+    build: &(dyn Fn(Option<f64>) -> Result<mca_io::build::Built, Fail> + Sync),
+) -> Result<(), Fail> {
+    use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+    use std::sync::Mutex;
+    let reference = test.params.reference_rate.unwrap_or(rates[0]);
     let dir = out.unwrap_or_else(|| default_out(scenario));
     prepare_sweep_dir(&dir, force)?;
     for &r in &rates {
-        for line in test.describe_rate(r) {
+        let lines = match swept {
+            Swept::Rates => test.describe_rate(r),
+            Swept::Velocities => test.describe_velocity(r),
+        };
+        for line in lines {
             eprintln!("{line}");
         }
     }
@@ -817,7 +1059,13 @@ fn sweep(
     // quasi-static rate with the same kept or floored times) are run once
     // and their results copied. Each run is built when it starts, so that
     // only the runs in progress are in memory.
-    let keys: Vec<String> = rates.iter().map(|r| test.run_key(*r)).collect();
+    let keys: Vec<String> = rates
+        .iter()
+        .map(|r| match swept {
+            Swept::Rates => test.run_key(*r),
+            Swept::Velocities => format!("v{:x}", r.to_bits()),
+        })
+        .collect();
     let same_as: Vec<Option<usize>> = (0..rates.len())
         .map(|k| (0..k).find(|&j| keys[j] == keys[k]))
         .collect();
@@ -830,8 +1078,9 @@ fn sweep(
     .min(unique.len());
     let threads = (cores / jobs).max(1);
     eprintln!(
-        "sweep of {} rates ({} distinct runs), {} at a time on {} thread(s) each; results in {}",
+        "sweep of {} {}s ({} distinct runs), {} at a time on {} thread(s) each; results in {}",
         rates.len(),
+        swept.what(),
         unique.len(),
         jobs,
         threads,
@@ -863,7 +1112,7 @@ fn sweep(
                 }
                 let k = unique[u];
                 let rate = rates[k];
-                let rdir = dir.join(rate_dir_name(rate));
+                let rdir = dir.join(swept.dir_name(rate));
                 let result = build(Some(rate)).map_err(|f| f.message).and_then(|b| {
                     std::fs::create_dir_all(&rdir)
                         .map_err(|e| format!("cannot create {}: {e}", rdir.display()))?;
@@ -879,7 +1128,7 @@ fn sweep(
                     };
                     mca_io::job::execute_with(
                         b,
-                        &name,
+                        name,
                         &rdir,
                         threads,
                         Some(progress),
@@ -891,13 +1140,15 @@ fn sweep(
                 done_steps[k].store(total_steps[k].load(Ordering::Relaxed), Ordering::Relaxed);
                 match &result {
                     Ok(r) if r.outcome.interrupted => eprintln!(
-                        "rate {}: {} (checkpoint written)",
-                        format_quantity(rate, Dim::Rate),
+                        "{} {}: {} (checkpoint written)",
+                        swept.what(),
+                        format_quantity(rate, swept.dim()),
                         r.outcome.stop_reason
                     ),
                     Ok(r) => eprintln!(
-                        "rate {}: peak {} at strain {:.3e}, {} ({:.0} s)",
-                        format_quantity(rate, Dim::Rate),
+                        "{} {}: peak {} at strain {:.3e}{}, {} ({:.0} s)",
+                        swept.what(),
+                        format_quantity(rate, swept.dim()),
                         format_quantity(
                             r.outcome
                                 .measured
@@ -911,10 +1162,19 @@ fn sweep(
                             .get("strain_at_peak")
                             .copied()
                             .unwrap_or(0.0),
+                        match r.outcome.measured.get("mean_strain_rate_per_s") {
+                            Some(v) if swept == Swept::Velocities =>
+                                format!(", mean strain rate {}", format_quantity(*v, Dim::Rate)),
+                            _ => String::new(),
+                        },
                         r.outcome.stop_reason,
                         r.outcome.wall_time
                     ),
-                    Err(e) => eprintln!("rate {}: failed: {e}", format_quantity(rate, Dim::Rate)),
+                    Err(e) => eprintln!(
+                        "{} {}: failed: {e}",
+                        swept.what(),
+                        format_quantity(rate, swept.dim())
+                    ),
                 }
                 results.lock().unwrap()[k] = Some(RateRun {
                     requested: rate,
@@ -976,7 +1236,10 @@ fn sweep(
         results[k] = copied;
     }
     let runs: Vec<RateRun> = results.into_iter().flatten().collect();
-    write_sweep(&dir, &runs, reference, &test, start.elapsed().as_secs_f64())
+    if swept == Swept::Velocities {
+        return write_velocity_sweep(&dir, &runs, test, start.elapsed().as_secs_f64());
+    }
+    write_sweep(&dir, &runs, reference, test, start.elapsed().as_secs_f64())
 }
 
 /// The results of `src` for `rate`, which resolved to the same simulation:
@@ -1039,12 +1302,202 @@ fn copy_dir(from: &Path, to: &Path) -> std::io::Result<()> {
 /// unless `force`, which removes only what a sweep writes.
 fn prepare_sweep_dir(dir: &Path, force: bool) -> Result<(), Fail> {
     prepare_dir_for(dir, force, "sweep", |name| {
-        SWEEP_NAMES.contains(&name) || name.starts_with("rate_") && name.ends_with("_per_s")
+        SWEEP_NAMES.contains(&name)
+            || name.starts_with("rate_") && name.ends_with("_per_s")
+            || name.starts_with("velocity_") && name.ends_with("_m_per_s")
     })
 }
 
 /// Files a sweep writes besides its rate folders.
 const SWEEP_NAMES: [&str; 4] = ["dif.csv", "dif.png", "stress_strain.png", "sweep.json"];
+
+/// The outputs of a sweep of an SHPB test over striker velocities:
+/// `dif.csv` against the strain rate measured before each peak, `dif.png`,
+/// `stress_strain.png` (the three-wave curves) and `sweep.json`.
+fn write_velocity_sweep(
+    dir: &Path,
+    runs: &[RateRun],
+    test: &mca_io::protocol::TestSetup,
+    wall: f64,
+) -> Result<(), Fail> {
+    use mca_io::plot::{linear_plot, log_x_plot, Series};
+    let get = |r: &RateRun, k: &str| -> f64 {
+        r.result
+            .as_ref()
+            .ok()
+            .and_then(|j| j.summary.get(k).and_then(|v| v.as_f64()))
+            .unwrap_or(f64::NAN)
+    };
+    let reference = test
+        .params
+        .shpb
+        .as_ref()
+        .and_then(|s| s.reference_strength)
+        .or_else(|| runs.first().map(|r| get(r, "peak_stress_pa")))
+        .unwrap_or(f64::NAN);
+    let mut csv = String::from(
+        "striker_velocity_m_per_s,strain_rate_per_s,peak_stress_pa,dif,strain_at_peak,equilibrium_ratio\n",
+    );
+    let mut entries = Vec::new();
+    let mut points = Vec::new();
+    for r in runs {
+        let (rate, peak) = (get(r, "mean_strain_rate_per_s"), get(r, "peak_stress_pa"));
+        let (strain, eq) = (get(r, "strain_at_peak"), get(r, "equilibrium_ratio"));
+        let dif = peak / reference;
+        csv.push_str(&format!(
+            "{:e},{:e},{:e},{:e},{:e},{:e}\n",
+            r.requested, rate, peak, dif, strain, eq
+        ));
+        if dif.is_finite() && rate > 0.0 {
+            points.push((rate, dif, eq));
+        }
+        let mut entry = serde_json::json!({
+            "striker_velocity_m_per_s": r.requested,
+            "dir": r.dir.file_name().map(|n| n.to_string_lossy().into_owned()),
+            "strain_rate_per_s": rate,
+            "peak_stress_pa": peak,
+            "dif": dif,
+            "strain_at_peak": strain,
+            "equilibrium_ratio": eq,
+        });
+        match &r.result {
+            Ok(j) => {
+                for k in [
+                    "in_equilibrium",
+                    "wave_transits_to_failure",
+                    "stop_reason",
+                    "fragments",
+                ] {
+                    if let Some(v) = j.summary.get(k) {
+                        entry[k] = v.clone();
+                    }
+                }
+            }
+            Err(m) => entry["error"] = serde_json::json!(m),
+        }
+        entries.push(entry);
+    }
+    let io = |what: &str, e: std::io::Error| failed(format!("cannot write {what}: {e}"));
+    mca_io::atomic::write_atomic(&dir.join("dif.csv"), csv.as_bytes())
+        .map_err(|e| io("dif.csv", e))?;
+    let summary = serde_json::json!({
+        "test": test.params.kind.name(),
+        "reference_strength_pa": reference,
+        "reference": if test.params.shpb.as_ref().and_then(|s| s.reference_strength).is_some() {
+            "test.reference_strength"
+        } else {
+            "the lowest striker velocity"
+        },
+        "wall_time_s": wall,
+        "velocities": entries,
+    });
+    let mut text = serde_json::to_string_pretty(&summary).unwrap_or_default();
+    text.push('\n');
+    mca_io::atomic::write_atomic(&dir.join("sweep.json"), text.as_bytes())
+        .map_err(|e| io("sweep.json", e))?;
+    if !points.is_empty() {
+        let tol = mca_lab::shpb::EQUILIBRIUM_TOLERANCE;
+        let pick = |ok: bool| -> Vec<(f64, f64)> {
+            points
+                .iter()
+                .filter(|p| (p.2 <= tol) == ok)
+                .map(|p| (p.0, p.1))
+                .collect()
+        };
+        let mut series = vec![
+            Series {
+                points: points.iter().map(|p| (p.0, p.1)).collect(),
+                color: [40, 80, 200],
+                markers: false,
+                label: "shpb, three-wave peak".into(),
+            },
+            Series {
+                points: pick(true),
+                color: [40, 80, 200],
+                markers: true,
+                label: String::new(),
+            },
+        ];
+        let off = pick(false);
+        if !off.is_empty() {
+            series.push(Series {
+                points: off,
+                color: [200, 120, 0],
+                markers: true,
+                label: format!(
+                    "faces out of equilibrium (> {:.0}%) before the peak",
+                    100.0 * tol
+                ),
+            });
+        }
+        log_x_plot(
+            &dir.join("dif.png"),
+            &series,
+            "strain rate before the peak [1/s]",
+            "DIF",
+        )
+        .map_err(|e| io("dif.png", e))?;
+    }
+    let palette: [[u8; 3]; 4] = [[40, 80, 200], [200, 40, 40], [40, 160, 60], [200, 130, 0]];
+    let curves: Vec<Series> = runs
+        .iter()
+        .enumerate()
+        .filter_map(|(k, r)| {
+            let j = r.result.as_ref().ok()?;
+            Some(Series {
+                points: j
+                    .curve
+                    .iter()
+                    .map(|(e, s)| (e.abs(), s.abs() / 1e6))
+                    .collect(),
+                color: palette[k % palette.len()],
+                markers: false,
+                label: format_quantity(r.requested, Dim::Velocity),
+            })
+        })
+        .collect();
+    if !curves.is_empty() {
+        linear_plot(
+            &dir.join("stress_strain.png"),
+            &curves,
+            "strain (three-wave)",
+            "stress [MPa]",
+        )
+        .map_err(|e| io("stress_strain.png", e))?;
+    }
+    println!("velocity [m/s]  strain rate [1/s]  peak [Pa]  DIF  equilibrium");
+    for e in summary["velocities"].as_array().into_iter().flatten() {
+        let f = |k: &str| e[k].as_f64().unwrap_or(f64::NAN);
+        println!(
+            "{:e}  {:.4e}  {:.4e}  {:.3}  {:.3}",
+            f("striker_velocity_m_per_s"),
+            f("strain_rate_per_s"),
+            f("peak_stress_pa"),
+            f("dif"),
+            f("equilibrium_ratio")
+        );
+    }
+    println!(
+        "dif.csv, dif.png and stress_strain.png written to {}",
+        dir.display()
+    );
+    let failures: Vec<String> = runs
+        .iter()
+        .filter_map(|r| {
+            r.result.as_ref().err().map(|m| {
+                format!(
+                    "striker velocity {}: {m}",
+                    format_quantity(r.requested, Dim::Velocity)
+                )
+            })
+        })
+        .collect();
+    if failures.is_empty() {
+        Ok(())
+    } else {
+        Err(failed(failures.join("\n")))
+    }
+}
 
 fn write_sweep(
     dir: &Path,

@@ -776,3 +776,124 @@ fn a_killed_run_leaves_only_whole_lines_and_complete_frames() {
         assert!(bytes.ends_with(b"</VTKFile>\n"), "{name} is incomplete");
     }
 }
+
+const SHPB: &str = "tests/scenarios/shpb-small.toml";
+
+#[test]
+fn shpb_sweeps_take_striker_velocities_and_refuse_rates() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("sweep");
+    let o = mca(&[
+        "sweep",
+        SHPB,
+        "--rates",
+        "100",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(
+        stderr(&o),
+        "error: --rates: a \"shpb\" test is loaded by its striker, not at a strain rate: give striker velocities with --velocities (m/s)\n"
+    );
+    let o = mca(&[
+        "sweep",
+        SWEEP,
+        "--velocities",
+        "5",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(
+        stderr(&o),
+        "error: --velocities: applies only to kind = \"shpb\"; this \"uniaxial-tension\" test is swept over strain rates (--rates)\n"
+    );
+    let o = mca(&[
+        "sweep",
+        SHPB,
+        "--velocities",
+        "4,-1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(
+        stderr(&o),
+        "error: --velocities: \"-1\" is not positive: every striker velocity must be a positive speed in m/s\n"
+    );
+    assert!(!out.exists());
+    // The scenario's velocities, 4 and 8 m/s.
+    let o = mca(&["sweep", SHPB, "--out", out.to_str().unwrap(), "--jobs", "2"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let csv = std::fs::read_to_string(out.join("dif.csv")).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(
+        lines[0],
+        "striker_velocity_m_per_s,strain_rate_per_s,peak_stress_pa,dif,strain_at_peak,equilibrium_ratio"
+    );
+    assert_eq!(lines.len(), 3);
+    let row = |k: usize| -> Vec<f64> { lines[k].split(',').map(|v| v.parse().unwrap()).collect() };
+    let (slow, fast) = (row(1), row(2));
+    assert_eq!((slow[0], fast[0]), (4.0, 8.0));
+    assert_eq!(slow[3], 1.0, "the lowest velocity is the reference");
+    // A faster striker loads faster; the rate is the measured one.
+    assert!(fast[1] > 1.5 * slow[1], "{} vs {}", fast[1], slow[1]);
+    let s = summary(&out.join("velocity_8e0_m_per_s"));
+    assert_eq!(s["striker_velocity_m_per_s"], 8.0);
+    assert!((s["strain_rate_per_s"].as_f64().unwrap() / fast[1] - 1.0).abs() < 1e-12);
+    for f in ["bars.csv", "bars.png", "shpb.csv", "shpb.png"] {
+        assert!(out.join("velocity_8e0_m_per_s").join(f).exists(), "{f}");
+    }
+    for png in ["dif.png", "stress_strain.png"] {
+        let bytes = std::fs::read(out.join(png)).unwrap();
+        assert_eq!(&bytes[1..4], b"PNG", "{png}");
+    }
+    // mca check says what each velocity gives.
+    let o = mca(&["check", SHPB]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(
+        text.lines()
+            .any(|l| l.starts_with("striker velocity 8 m/s: incident stress 158.5 MPa")),
+        "{text}"
+    );
+}
+
+#[test]
+fn a_resumed_shpb_run_is_bit_identical_to_an_uninterrupted_one() {
+    let tmp = tempfile::tempdir().unwrap();
+    let full = tmp.path().join("full");
+    let o = mca(&["run", SHPB, "--out", full.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let want = outputs(&full);
+    assert!(want.contains_key("bars.csv") && want.contains_key("shpb.csv"));
+    for stops in [vec![1u64], vec![400, 800]] {
+        let dir = tmp.path().join(format!("stop-{stops:?}"));
+        let d = dir.to_str().unwrap();
+        let o = mca(&[
+            "run",
+            SHPB,
+            "--out",
+            d,
+            "--stop-at-step",
+            &stops[0].to_string(),
+        ]);
+        assert_eq!(o.status.code(), Some(130), "{}", stderr(&o));
+        for again in &stops[1..] {
+            let o = mca(&["resume", d, "--stop-at-step", &again.to_string()]);
+            assert_eq!(o.status.code(), Some(130), "{}", stderr(&o));
+        }
+        let o = mca(&["resume", d]);
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+        let got = outputs(&dir);
+        assert_eq!(
+            got.keys().collect::<Vec<_>>(),
+            want.keys().collect::<Vec<_>>()
+        );
+        for (name, bytes) in &want {
+            assert!(got[name] == *bytes, "{stops:?}: {name} differs");
+        }
+        assert_eq!(summary_physics(&dir), summary_physics(&full), "{stops:?}");
+    }
+}
