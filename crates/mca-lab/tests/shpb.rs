@@ -47,6 +47,10 @@ fn bars_in_contact_pass_the_pulse_with_less_than_1_percent_reflected() {
     for shaper in [0.0, 20e-6] {
         let (s, a) = in_contact(steel(0.05), shaper);
         let m = &a.summary;
+        eprintln!(
+            "in contact, shaper {shaper}: reflected {:e}, transmitted {}",
+            m.reflected_ratio, m.transmitted_ratio
+        );
         assert!(m.reflected_ratio < 0.01, "reflected {}", m.reflected_ratio);
         assert!(
             (m.transmitted_ratio - 1.0).abs() < 0.01,
@@ -92,6 +96,7 @@ fn bars_of_different_impedance_reflect_and_transmit_by_the_acoustic_coefficients
         let r_meas = f.reflected[mid] / f.incident[mid];
         let t_meas = s.transmitted.youngs_modulus * s.transmitted.area() * f.transmitted[mid]
             / (s.incident.youngs_modulus * s.incident.area() * f.incident[mid]);
+        eprintln!("in contact: R {r_meas} vs {r}, T {t_meas} vs {t}");
         assert!((r_meas - r).abs() < 0.01 * r.abs(), "R {r_meas} vs {r}");
         assert!((t_meas - t).abs() < 0.01 * t, "T {t_meas} vs {t}");
         assert!((a.summary.reflected_ratio - r.abs()).abs() < 0.01 * r.abs());
