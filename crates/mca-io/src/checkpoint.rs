@@ -6,7 +6,8 @@
 //! checksum (u64), then the payload: bincode of the simulation (elements,
 //! pairs with their plastic, incubation and breaking state, contacts, the
 //! cell, drivers and loads, counters, energy accounts), the run loop's
-//! progress and the output writer's cursors. The scratch of the step is
+//! progress (with what the bars of an SHPB test carried so far) and the
+//! output writer's cursors. Version 2 added the SHPB record. The scratch of the step is
 //! rebuilt on loading.
 
 use mca_core::Simulation;
