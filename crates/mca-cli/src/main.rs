@@ -56,6 +56,10 @@ enum Command {
         /// Run even if the memory estimate exceeds 80% of this machine's.
         #[arg(long)]
         allow_large_memory: bool,
+        /// Print where the wall time went at the end: each stage of the
+        /// step and the writing of outputs.
+        #[arg(long)]
+        timings: bool,
     },
     /// Continue an interrupted run from its checkpoint.
     Resume {
@@ -71,6 +75,9 @@ enum Command {
         /// the stability limit.
         #[arg(long)]
         allow_unstable: bool,
+        /// As for `mca run`: print where the wall time went.
+        #[arg(long)]
+        timings: bool,
     },
     /// Validate a scenario and print what a run of it would be.
     Check {
@@ -191,6 +198,10 @@ fn main() -> ExitCode {
     ) {
         let _ = ctrlc::set_handler(|| STOP.store(true, std::sync::atomic::Ordering::SeqCst));
     }
+    if let Command::Run { timings: true, .. } | Command::Resume { timings: true, .. } = &cli.command
+    {
+        TIMINGS.store(true, std::sync::atomic::Ordering::Relaxed);
+    }
     let result = match cli.command {
         Command::Run {
             scenario,
@@ -201,6 +212,7 @@ fn main() -> ExitCode {
             resolution,
             stop_at_step,
             allow_large_memory,
+            timings: _,
         } => run(
             &scenario,
             out,
@@ -219,6 +231,7 @@ fn main() -> ExitCode {
             threads,
             stop_at_step,
             allow_unstable,
+            timings: _,
         } => resume(&dir, threads, stop_at_step, allow_unstable),
         Command::Check {
             scenario,
@@ -423,7 +436,38 @@ fn execute_and_report(
     for (k, v) in &r.outcome.measured {
         eprintln!("  {k} = {v:.6e}");
     }
+    if TIMINGS.load(std::sync::atomic::Ordering::Relaxed) {
+        print_timings(&r.timings, r.elements);
+    }
     Ok(())
+}
+
+/// Whether `--timings` was given.
+static TIMINGS: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// The `--timings` table: seconds, share of the loop's wall time and cost
+/// per element-step of each stage, of writing, and of the rest.
+fn print_timings(t: &mca_io::job::Timings, elements: usize) {
+    let wall = t.wall.max(1e-12);
+    let per = (t.steps as f64 * elements as f64).max(1.0);
+    eprintln!(
+        "timings ({} steps of {elements} elements in {:.2} s):",
+        t.steps, t.wall
+    );
+    let row = |name: &str, s: f64| {
+        eprintln!(
+            "  {name:<22} {s:>9.3} s {:>6.1}% {:>9.1} ns/element-step",
+            100.0 * s / wall,
+            1e9 * s / per
+        )
+    };
+    let mut accounted = t.output;
+    for (name, s) in &t.stages {
+        row(name, *s);
+        accounted += s;
+    }
+    row("writing outputs", t.output);
+    row("rest (measurements)", (t.wall - accounted).max(0.0));
 }
 
 fn resume(
@@ -1327,6 +1371,7 @@ fn copy_run(src: &RateRun, rate: f64, built: &mca_io::build::Built, dir: &Path) 
                 summary,
                 curve: r.curve.clone(),
                 elements: r.elements,
+                timings: r.timings.clone(),
             })
         })(),
     };

@@ -454,6 +454,57 @@ fn compare_plots_several_sweeps_and_refuses_what_is_not_one() {
 }
 
 #[test]
+fn timings_account_for_the_loops_wall_time_by_stage() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("t");
+    let o = mca(&["run", RESUME, "--out", out.to_str().unwrap(), "--timings"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let err = stderr(&o);
+    let head = err
+        .lines()
+        .find(|l| l.starts_with("timings ("))
+        .expect(&err);
+    let wall: f64 = head[head.find(" in ").unwrap() + 4..head.rfind(" s):").unwrap()]
+        .parse()
+        .unwrap();
+    let rows: Vec<(String, f64)> = err
+        .lines()
+        .skip_while(|l| !l.starts_with("timings ("))
+        .skip(1)
+        .map(|l| {
+            let (name, rest) = l.trim().split_at(22);
+            (
+                name.trim().to_string(),
+                rest.split_whitespace().next().unwrap().parse().unwrap(),
+            )
+        })
+        .collect();
+    let names: Vec<&str> = rows.iter().map(|r| r.0.as_str()).collect();
+    assert_eq!(
+        names,
+        [
+            "kick+drift",
+            "pair kinematics",
+            "volumetric predictor",
+            "normal split",
+            "element gather",
+            "loading",
+            "plasticity+fracture",
+            "writing outputs",
+            "rest (measurements)"
+        ]
+    );
+    // The rows add up to the loop's wall time (printed to the millisecond),
+    // and a fracturing run spends time on fracture.
+    let total: f64 = rows.iter().map(|r| r.1).sum();
+    assert!(
+        (total - wall).abs() < 0.01 + 0.001 * wall,
+        "{total} vs {wall}: {err}"
+    );
+    assert!(rows[6].1 > 0.0 && rows[1].1 > 0.0, "{err}");
+}
+
+#[test]
 fn plane_strain_compression_example_recovers_e_and_nu() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("pc");

@@ -34,24 +34,52 @@ pub struct JobResult {
     pub curve: Vec<(f64, f64)>,
     /// Elements in the run.
     pub elements: usize,
+    /// Where this process's wall time went: the stages of the step and the
+    /// writing of outputs [s], and the steps it ran.
+    pub timings: Timings,
+}
+
+/// Wall time by stage of the step, and of writing the outputs, in one
+/// process (a resumed run counts from its resumption).
+#[derive(Clone, Debug, Default)]
+pub struct Timings {
+    /// (stage, seconds), in the order of the step.
+    pub stages: Vec<(&'static str, f64)>,
+    /// Writing history, cracks, frames and checkpoints [s].
+    pub output: f64,
+    /// Steps run by this process.
+    pub steps: u64,
+    /// This process's wall time in the loop [s].
+    pub wall: f64,
 }
 
 /// Passes everything to the writer and keeps the curve.
 struct Keep<'a> {
     writer: &'a mut RunWriter,
     curve: Vec<(f64, f64)>,
+    /// Time spent writing [s].
+    output: f64,
+}
+
+impl Keep<'_> {
+    fn timed<T>(&mut self, f: impl FnOnce(&mut RunWriter) -> T) -> T {
+        let t = std::time::Instant::now();
+        let r = f(self.writer);
+        self.output += t.elapsed().as_secs_f64();
+        r
+    }
 }
 
 impl Observer for Keep<'_> {
     fn history(&mut self, sim: &Simulation, row: &Row) -> std::io::Result<()> {
         self.curve.push((row.axial_strain, row.nominal_stress));
-        self.writer.history(sim, row)
+        self.timed(|w| w.history(sim, row))
     }
     fn frame(&mut self, sim: &Simulation, index: u64) -> std::io::Result<()> {
-        self.writer.frame(sim, index)
+        self.timed(|w| w.frame(sim, index))
     }
     fn cracks(&mut self, events: &[mca_core::state::BreakEvent]) -> std::io::Result<()> {
-        self.writer.cracks(events)
+        self.timed(|w| w.cracks(events))
     }
     fn progress(&mut self, step: u64, n_steps: u64) {
         self.writer.progress(step, n_steps)
@@ -61,7 +89,7 @@ impl Observer for Keep<'_> {
         sim: &Simulation,
         progress: &mca_lab::Progress,
     ) -> std::io::Result<()> {
-        self.writer.checkpoint(sim, progress)
+        self.timed(|w| w.checkpoint(sim, progress))
     }
 }
 
@@ -148,20 +176,35 @@ pub fn execute_with(
     let mut keep = Keep {
         writer: &mut writer,
         curve: curve0,
+        output: 0.0,
     };
+    let (steps0, loop_start) = (plan.sim.steps, std::time::Instant::now());
     let outcome = pool
         .install(|| plan.run_from(start, &mut keep, control))
         .map_err(|e| io(&format!("writing outputs in {} failed", dir.display()), e))?;
     let mut curve = std::mem::take(&mut keep.curve);
+    let output = keep.output;
+    let finish = std::time::Instant::now();
     writer
         .finish(fracture)
         .map_err(|e| io(&format!("writing outputs in {} failed", dir.display()), e))?;
+    let timings = Timings {
+        stages: mca_core::step::STAGE_NAMES
+            .iter()
+            .copied()
+            .zip(plan.sim.timers().total.iter().map(|d| d.as_secs_f64()))
+            .collect(),
+        output: output + finish.elapsed().as_secs_f64(),
+        steps: plan.sim.steps - steps0,
+        wall: loop_start.elapsed().as_secs_f64(),
+    };
     if outcome.interrupted {
         return Ok(JobResult {
             elements: plan.sim.elements.len(),
             outcome,
             summary: serde_json::Value::Null,
             curve,
+            timings,
         });
     }
     if plan.fragments {
@@ -239,6 +282,7 @@ pub fn execute_with(
         outcome,
         summary,
         curve,
+        timings,
     })
 }
 
