@@ -871,7 +871,8 @@ fn check(
     let gib = 1024.0 * 1024.0 * 1024.0;
     println!(
         "estimated memory: {:.2} GiB{}",
-        mca_io::build::memory_estimate(n) / gib,
+        mca_io::build::memory_estimate(n, mca_io::build::rings(built.material.kinetics.as_ref()))
+            / gib,
         mca_io::build::machine_memory()
             .map(|m| format!(" (this machine has {:.1} GiB)", m / gib))
             .unwrap_or_default()

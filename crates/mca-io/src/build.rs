@@ -108,9 +108,18 @@ const GIB: f64 = 1024.0 * 1024.0 * 1024.0;
 
 /// Peak memory of a run of `elements` elements [bytes]: 2.3 KiB per element
 /// measured at 10⁶ elements (BENCHMARKS.md, the build of the packing
-/// included), plus room for the kinetic and contact state.
-pub fn memory_estimate(elements: f64) -> f64 {
-    elements * 3.0 * 1024.0
+/// included), plus room for the kinetic and contact state; a
+/// stress-dependent incubation time adds `rings` − 1 rings of 36 bytes per
+/// pair (about 7 pairs per element).
+pub fn memory_estimate(elements: f64, rings: usize) -> f64 {
+    elements * (3.0 * 1024.0 + 7.0 * 36.0 * rings.saturating_sub(1) as f64)
+}
+
+/// The rings per pair a material's incubation law needs (1 for a constant).
+pub fn rings(kinetics: Option<&Kinetics>) -> usize {
+    kinetics.map_or(1, |k| {
+        mca_core::kinetics::incubation::levels(&k.incubation_time)
+    })
 }
 
 /// Physical memory of this machine [bytes] (Linux; None elsewhere).
@@ -453,7 +462,7 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
                 format!("gives about {count:.2e} elements; at most {max:.0e} are allowed"),
             );
         } else if let Some(total) = machine_memory() {
-            let need = memory_estimate(count);
+            let need = memory_estimate(count, rings(kinetics.as_ref()));
             if need > 0.8 * total && !options.allow_large_memory {
                 c.bad_value(
                     s.element_size.span(),
