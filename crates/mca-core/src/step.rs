@@ -538,9 +538,10 @@ impl Simulation {
                 }
                 let rold = *rv;
                 let r_new = rnew.length();
-                let r_old = rold.length();
+                // The length and normal of the last step, kept in the
+                // workspace (the same bits as computed from `rold`).
+                let (r_old, n_old) = (*r, *n);
                 let n_new = rnew * (1.0 / r_new);
-                let n_old = rold * (1.0 / r_old);
                 // F7: carry the stored shear with the pair's rotation (one
                 // rotation for both sides), then the mean twist about the new
                 // normal, then drop any normal residue.
