@@ -531,36 +531,36 @@ fn check_resolution(resolution: Option<f64>) -> Result<Option<f64>, Fail> {
 /// Parse `--rates`: comma-separated positive strain rates in 1/s (a unit
 /// such as "1/ms" may follow a number).
 fn parse_rates(text: &str) -> Result<Vec<f64>, Fail> {
-    let parts: Vec<&str> = text
-        .split(',')
-        .map(str::trim)
-        .filter(|s| !s.is_empty())
-        .collect();
-    if parts.is_empty() {
-        return Err(bad_input(format!(
-            "--rates \"{text}\": must list at least one strain rate, e.g. --rates 1e-3,1,1000"
-        )));
-    }
-    let mut out = Vec::new();
-    for p in parts {
-        let v = match p.parse::<f64>() {
-            Ok(v) => v,
-            Err(_) => mca_io::units::parse_quantity(p, Dim::Rate)
-                .map_err(|e| bad_input(format!("--rates: {e}")))?,
-        };
-        if !(v > 0.0 && v.is_finite()) {
-            return Err(bad_input(format!(
-                "--rates: \"{p}\" is not positive: every rate must be a positive strain rate in 1/s"
-            )));
-        }
-        out.push(v);
-    }
-    Ok(out)
+    parse_positive_list(
+        text,
+        ("rates", "strain rate", "1e-3,1,1000"),
+        Dim::Rate,
+        "rate must be a positive strain rate in 1/s",
+    )
 }
 
 /// Parse `--velocities`: comma-separated positive striker velocities in
 /// m/s (a unit such as "mm/ms" may follow a number).
 fn parse_velocities(text: &str) -> Result<Vec<f64>, Fail> {
+    parse_positive_list(
+        text,
+        ("velocities", "striker velocity", "5,10,20"),
+        Dim::Velocity,
+        "striker velocity must be a positive speed in m/s",
+    )
+}
+
+/// A comma-separated list of positive quantities of `dim` given to
+/// `--flag`: plain numbers in SI, or numbers with a unit. `names` is the
+/// flag, what one entry is called and an example list; `rule` ends the
+/// message for an entry that is not positive ("every {rule}").
+fn parse_positive_list(
+    text: &str,
+    names: (&str, &str, &str),
+    dim: Dim,
+    rule: &str,
+) -> Result<Vec<f64>, Fail> {
+    let (flag, one, example) = names;
     let parts: Vec<&str> = text
         .split(',')
         .map(str::trim)
@@ -568,19 +568,19 @@ fn parse_velocities(text: &str) -> Result<Vec<f64>, Fail> {
         .collect();
     if parts.is_empty() {
         return Err(bad_input(format!(
-            "--velocities \"{text}\": must list at least one striker velocity, e.g. --velocities 5,10,20"
+            "--{flag} \"{text}\": must list at least one {one}, e.g. --{flag} {example}"
         )));
     }
     let mut out = Vec::new();
     for p in parts {
         let v = match p.parse::<f64>() {
             Ok(v) => v,
-            Err(_) => mca_io::units::parse_quantity(p, Dim::Velocity)
-                .map_err(|e| bad_input(format!("--velocities: {e}")))?,
+            Err(_) => mca_io::units::parse_quantity(p, dim)
+                .map_err(|e| bad_input(format!("--{flag}: {e}")))?,
         };
         if !(v > 0.0 && v.is_finite()) {
             return Err(bad_input(format!(
-                "--velocities: \"{p}\" is not positive: every striker velocity must be a positive speed in m/s"
+                "--{flag}: \"{p}\" is not positive: every {rule}"
             )));
         }
         out.push(v);

@@ -1003,45 +1003,21 @@ const SHPB: &str = "tests/scenarios/shpb-small.toml";
 fn shpb_sweeps_take_striker_velocities_and_refuse_rates() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("sweep");
-    let o = mca(&[
-        "sweep",
-        SHPB,
-        "--rates",
-        "100",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert_eq!(o.status.code(), Some(2));
-    assert_eq!(
-        stderr(&o),
-        "error: --rates: a \"shpb\" test is loaded by its striker, not at a strain rate: give striker velocities with --velocities (m/s)\n"
-    );
-    let o = mca(&[
-        "sweep",
-        SWEEP,
-        "--velocities",
-        "5",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert_eq!(o.status.code(), Some(2));
-    assert_eq!(
-        stderr(&o),
-        "error: --velocities: applies only to kind = \"shpb\"; this \"uniaxial-tension\" test is swept over strain rates (--rates)\n"
-    );
-    let o = mca(&[
-        "sweep",
-        SHPB,
-        "--velocities",
-        "4,-1",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert_eq!(o.status.code(), Some(2));
-    assert_eq!(
-        stderr(&o),
-        "error: --velocities: \"-1\" is not positive: every striker velocity must be a positive speed in m/s\n"
-    );
+    let refused = |scenario: &str, flag: &str, list: &str, want: &str| {
+        let o = mca(&[
+            "sweep",
+            scenario,
+            flag,
+            list,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert_eq!(o.status.code(), Some(2), "{flag} {list}");
+        assert_eq!(stderr(&o), format!("error: {want}\n"));
+    };
+    refused(SHPB, "--rates", "100", "--rates: a \"shpb\" test is loaded by its striker, not at a strain rate: give striker velocities with --velocities (m/s)");
+    refused(SWEEP, "--velocities", "5", "--velocities: applies only to kind = \"shpb\"; this \"uniaxial-tension\" test is swept over strain rates (--rates)");
+    refused(SHPB, "--velocities", "4,-1", "--velocities: \"-1\" is not positive: every striker velocity must be a positive speed in m/s");
     assert!(!out.exists());
     // The scenario's velocities, 4 and 8 m/s.
     let o = mca(&["sweep", SHPB, "--out", out.to_str().unwrap(), "--jobs", "2"]);
