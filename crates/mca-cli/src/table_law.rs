@@ -111,7 +111,7 @@ pub(crate) fn calibrate_table(
     let (lo, hi) = data.dif.iter().fold((f64::INFINITY, 0.0f64), |(a, b), p| {
         (a.min(p.strain_rate), b.max(p.strain_rate))
     });
-    let (lo, hi) = (lo / 10.0, hi * 10.0);
+    let (lo, hi) = (lo / 10.0, hi);
     let other = if c.mode == Mode::Tension {
         Mode::Compression
     } else {
