@@ -1418,131 +1418,92 @@ const SWEEP_NAMES: [&str; 4] = ["dif.csv", "dif.png", "stress_strain.png", "swee
 /// The outputs of a sweep of an SHPB test over striker velocities:
 /// `dif.csv` against the strain rate measured before each peak, `dif.png`,
 /// `stress_strain.png` (the three-wave curves) and `sweep.json`.
-fn write_velocity_sweep(
-    dir: &Path,
-    runs: &[RateRun],
-    test: &mca_io::protocol::TestSetup,
-    wall: f64,
-) -> Result<(), Fail> {
-    use mca_io::plot::{linear_plot, log_x_plot, Series};
-    let get = |r: &RateRun, k: &str| -> f64 {
-        r.result
-            .as_ref()
-            .ok()
-            .and_then(|j| j.summary.get(k).and_then(|v| v.as_f64()))
-            .unwrap_or(f64::NAN)
-    };
-    let reference = test
-        .params
-        .shpb
-        .as_ref()
-        .and_then(|s| s.reference_strength)
-        .or_else(|| runs.first().map(|r| get(r, "peak_stress_pa")))
-        .unwrap_or(f64::NAN);
-    let mut csv = String::from(
-        "striker_velocity_m_per_s,strain_rate_per_s,peak_stress_pa,dif,strain_at_peak,equilibrium_ratio\n",
-    );
-    let mut entries = Vec::new();
-    let mut points = Vec::new();
-    for r in runs {
-        let (rate, peak) = (get(r, "mean_strain_rate_per_s"), get(r, "peak_stress_pa"));
-        let (strain, eq) = (get(r, "strain_at_peak"), get(r, "equilibrium_ratio"));
-        let dif = peak / reference;
-        csv.push_str(&format!(
-            "{:e},{:e},{:e},{:e},{:e},{:e}\n",
-            r.requested, rate, peak, dif, strain, eq
-        ));
-        if dif.is_finite() && rate > 0.0 {
-            points.push((rate, dif, eq));
-        }
-        let mut entry = serde_json::json!({
-            "striker_velocity_m_per_s": r.requested,
-            "dir": r.dir.file_name().map(|n| n.to_string_lossy().into_owned()),
-            "strain_rate_per_s": rate,
-            "peak_stress_pa": peak,
-            "dif": dif,
-            "strain_at_peak": strain,
-            "equilibrium_ratio": eq,
-        });
-        match &r.result {
-            Ok(j) => {
-                for k in [
-                    "in_equilibrium",
-                    "wave_transits_to_failure",
-                    "stop_reason",
-                    "fragments",
-                ] {
-                    if let Some(v) = j.summary.get(k) {
-                        entry[k] = v.clone();
-                    }
+/// Colours of the curves of several runs or sweeps on one plot.
+pub(crate) const PALETTE: [[u8; 3]; 8] = [
+    [40, 80, 200],
+    [200, 40, 40],
+    [40, 160, 60],
+    [200, 130, 0],
+    [130, 40, 170],
+    [0, 150, 160],
+    [120, 120, 120],
+    [0, 0, 0],
+];
+
+/// A sweep's entry in sweep.json: `base`, then the run's summary keys
+/// `keys`, or the run's error.
+fn sweep_entry(mut entry: serde_json::Value, r: &RateRun, keys: &[&str]) -> serde_json::Value {
+    match &r.result {
+        Ok(j) => {
+            for k in keys {
+                if let Some(v) = j.summary.get(*k) {
+                    entry[*k] = v.clone();
                 }
             }
-            Err(m) => entry["error"] = serde_json::json!(m),
         }
-        entries.push(entry);
+        Err(m) => entry["error"] = serde_json::json!(m),
     }
+    entry
+}
+
+/// The files every sweep writes: dif.csv, sweep.json, dif.png (the DIF
+/// points as a line, each marked plain or, if `flagged`, with `flag`), and
+/// stress_strain.png (one curve per run, labelled by its swept value);
+/// then the failed runs as the error.
+struct SweepFiles<'a> {
+    csv: String,
+    summary: serde_json::Value,
+    /// (x, DIF, flagged).
+    points: Vec<(f64, f64, bool)>,
+    line: String,
+    flag: String,
+    dif_x: &'a str,
+    curve_x: &'a str,
+    swept: Swept,
+}
+
+fn write_sweep_files(dir: &Path, runs: &[RateRun], f: SweepFiles) -> Result<(), Fail> {
+    use mca_io::plot::{linear_plot, log_x_plot, Series};
     let io = |what: &str, e: std::io::Error| failed(format!("cannot write {what}: {e}"));
-    mca_io::atomic::write_atomic(&dir.join("dif.csv"), csv.as_bytes())
+    mca_io::atomic::write_atomic(&dir.join("dif.csv"), f.csv.as_bytes())
         .map_err(|e| io("dif.csv", e))?;
-    let summary = serde_json::json!({
-        "test": test.params.kind.name(),
-        "reference_strength_pa": reference,
-        "reference": if test.params.shpb.as_ref().and_then(|s| s.reference_strength).is_some() {
-            "test.reference_strength"
-        } else {
-            "the lowest striker velocity"
-        },
-        "wall_time_s": wall,
-        "velocities": entries,
-    });
-    let mut text = serde_json::to_string_pretty(&summary).unwrap_or_default();
+    let mut text = serde_json::to_string_pretty(&f.summary).unwrap_or_default();
     text.push('\n');
     mca_io::atomic::write_atomic(&dir.join("sweep.json"), text.as_bytes())
         .map_err(|e| io("sweep.json", e))?;
-    if !points.is_empty() {
-        let tol = mca_lab::shpb::EQUILIBRIUM_TOLERANCE;
-        let pick = |ok: bool| -> Vec<(f64, f64)> {
-            points
+    if !f.points.is_empty() {
+        let pick = |flagged: bool| -> Vec<(f64, f64)> {
+            f.points
                 .iter()
-                .filter(|p| (p.2 <= tol) == ok)
+                .filter(|p| p.2 == flagged)
                 .map(|p| (p.0, p.1))
                 .collect()
         };
         let mut series = vec![
             Series {
-                points: points.iter().map(|p| (p.0, p.1)).collect(),
+                points: f.points.iter().map(|p| (p.0, p.1)).collect(),
                 color: [40, 80, 200],
                 markers: false,
-                label: "shpb, three-wave peak".into(),
+                label: f.line,
             },
             Series {
-                points: pick(true),
+                points: pick(false),
                 color: [40, 80, 200],
                 markers: true,
                 label: String::new(),
             },
         ];
-        let off = pick(false);
-        if !off.is_empty() {
+        let flagged = pick(true);
+        if !flagged.is_empty() {
             series.push(Series {
-                points: off,
+                points: flagged,
                 color: [200, 120, 0],
                 markers: true,
-                label: format!(
-                    "faces out of equilibrium (> {:.0}%) before the peak",
-                    100.0 * tol
-                ),
+                label: f.flag,
             });
         }
-        log_x_plot(
-            &dir.join("dif.png"),
-            &series,
-            "strain rate before the peak [1/s]",
-            "DIF",
-        )
-        .map_err(|e| io("dif.png", e))?;
+        log_x_plot(&dir.join("dif.png"), &series, f.dif_x, "DIF").map_err(|e| io("dif.png", e))?;
     }
-    let palette: [[u8; 3]; 4] = [[40, 80, 200], [200, 40, 40], [40, 160, 60], [200, 130, 0]];
     let curves: Vec<Series> = runs
         .iter()
         .enumerate()
@@ -1554,9 +1515,9 @@ fn write_velocity_sweep(
                     .iter()
                     .map(|(e, s)| (e.abs(), s.abs() / 1e6))
                     .collect(),
-                color: palette[k % palette.len()],
+                color: PALETTE[k % PALETTE.len()],
                 markers: false,
-                label: format_quantity(r.requested, Dim::Velocity),
+                label: format_quantity(r.requested, f.swept.dim()),
             })
         })
         .collect();
@@ -1564,34 +1525,24 @@ fn write_velocity_sweep(
         linear_plot(
             &dir.join("stress_strain.png"),
             &curves,
-            "strain (three-wave)",
+            f.curve_x,
             "stress [MPa]",
         )
         .map_err(|e| io("stress_strain.png", e))?;
     }
-    println!("velocity [m/s]  strain rate [1/s]  peak [Pa]  DIF  equilibrium");
-    for e in summary["velocities"].as_array().into_iter().flatten() {
-        let f = |k: &str| e[k].as_f64().unwrap_or(f64::NAN);
-        println!(
-            "{:e}  {:.4e}  {:.4e}  {:.3}  {:.3}",
-            f("striker_velocity_m_per_s"),
-            f("strain_rate_per_s"),
-            f("peak_stress_pa"),
-            f("dif"),
-            f("equilibrium_ratio")
-        );
-    }
-    println!(
-        "dif.csv, dif.png and stress_strain.png written to {}",
-        dir.display()
-    );
+    Ok(())
+}
+
+/// The error of a sweep whose runs failed, one line per run.
+fn sweep_failures(runs: &[RateRun], swept: Swept) -> Result<(), Fail> {
     let failures: Vec<String> = runs
         .iter()
         .filter_map(|r| {
             r.result.as_ref().err().map(|m| {
                 format!(
-                    "striker velocity {}: {m}",
-                    format_quantity(r.requested, Dim::Velocity)
+                    "{} {}: {m}",
+                    swept.what(),
+                    format_quantity(r.requested, swept.dim())
                 )
             })
         })
@@ -1603,6 +1554,113 @@ fn write_velocity_sweep(
     }
 }
 
+fn write_velocity_sweep(
+    dir: &Path,
+    runs: &[RateRun],
+    test: &mca_io::protocol::TestSetup,
+    wall: f64,
+) -> Result<(), Fail> {
+    let get = |r: &RateRun, k: &str| -> f64 {
+        r.result
+            .as_ref()
+            .ok()
+            .and_then(|j| j.summary.get(k).and_then(|v| v.as_f64()))
+            .unwrap_or(f64::NAN)
+    };
+    let given = test.params.shpb.as_ref().and_then(|s| s.reference_strength);
+    let reference = given
+        .or_else(|| runs.first().map(|r| get(r, "peak_stress_pa")))
+        .unwrap_or(f64::NAN);
+    let mut csv = String::from(
+        "striker_velocity_m_per_s,strain_rate_per_s,peak_stress_pa,dif,strain_at_peak,equilibrium_ratio\n",
+    );
+    let tol = mca_lab::shpb::EQUILIBRIUM_TOLERANCE;
+    let mut entries = Vec::new();
+    let mut points = Vec::new();
+    for r in runs {
+        let (rate, peak) = (get(r, "mean_strain_rate_per_s"), get(r, "peak_stress_pa"));
+        let (strain, eq) = (get(r, "strain_at_peak"), get(r, "equilibrium_ratio"));
+        let dif = peak / reference;
+        csv.push_str(&format!(
+            "{:e},{:e},{:e},{:e},{:e},{:e}\n",
+            r.requested, rate, peak, dif, strain, eq
+        ));
+        if dif.is_finite() && rate > 0.0 {
+            // NaN equilibrium (a failed analysis) counts as out of it.
+            points.push((rate, dif, eq.is_nan() || eq > tol));
+        }
+        entries.push(sweep_entry(
+            serde_json::json!({
+                "striker_velocity_m_per_s": r.requested,
+                "dir": r.dir.file_name().map(|n| n.to_string_lossy().into_owned()),
+                "strain_rate_per_s": rate,
+                "peak_stress_pa": peak,
+                "dif": dif,
+                "strain_at_peak": strain,
+                "equilibrium_ratio": eq,
+            }),
+            r,
+            &[
+                "in_equilibrium",
+                "wave_transits_to_failure",
+                "stop_reason",
+                "fragments",
+            ],
+        ));
+    }
+    let summary = serde_json::json!({
+        "test": test.params.kind.name(),
+        "reference_strength_pa": reference,
+        "reference": if given.is_some() {
+            "test.reference_strength"
+        } else {
+            "the lowest striker velocity"
+        },
+        "wall_time_s": wall,
+        "velocities": entries,
+    });
+    let rows: Vec<String> = entries
+        .iter()
+        .map(|e| {
+            let f = |k: &str| e[k].as_f64().unwrap_or(f64::NAN);
+            format!(
+                "{:e}  {:.4e}  {:.4e}  {:.3}  {:.3}",
+                f("striker_velocity_m_per_s"),
+                f("strain_rate_per_s"),
+                f("peak_stress_pa"),
+                f("dif"),
+                f("equilibrium_ratio")
+            )
+        })
+        .collect();
+    write_sweep_files(
+        dir,
+        runs,
+        SweepFiles {
+            csv,
+            summary,
+            points,
+            line: "shpb, three-wave peak".into(),
+            flag: format!(
+                "faces out of equilibrium (> {:.0}%) before the peak",
+                100.0 * tol
+            ),
+            dif_x: "strain rate before the peak [1/s]",
+            curve_x: "strain (three-wave)",
+            swept: Swept::Velocities,
+        },
+    )?;
+    println!("velocity [m/s]  strain rate [1/s]  peak [Pa]  DIF  equilibrium");
+    for row in rows {
+        println!("{row}");
+    }
+    println!(
+        "dif.csv, dif.png and stress_strain.png written to {}",
+        dir.display()
+    );
+    sweep_failures(runs, Swept::Velocities)
+}
+
 fn write_sweep(
     dir: &Path,
     runs: &[RateRun],
@@ -1610,7 +1668,6 @@ fn write_sweep(
     test: &mca_io::protocol::TestSetup,
     wall: f64,
 ) -> Result<(), Fail> {
-    use mca_io::plot::{linear_plot, log_x_plot, Series};
     let peak = |r: &RateRun| -> Option<(f64, f64)> {
         let o = &r.result.as_ref().ok()?.outcome;
         Some((
@@ -1623,7 +1680,7 @@ fn write_sweep(
         .find(|r| (r.requested / reference - 1.0).abs() < 1e-9)
         .and_then(peak);
     let mut csv = String::from("strain_rate_per_s,peak_stress_pa,dif,strain_at_peak\n");
-    let mut dif_points = Vec::new();
+    let mut points = Vec::new();
     let mut entries = Vec::new();
     for r in runs {
         let (p, e) = peak(r).unwrap_or((f64::NAN, f64::NAN));
@@ -1636,37 +1693,41 @@ fn write_sweep(
             .and_then(|j| j.summary["wave_transits_to_failure"].as_f64())
             .unwrap_or(f64::INFINITY);
         if dif.is_finite() {
-            dif_points.push((r.requested, dif, transits));
+            let inertial = transits < mca_lab::protocol::MIN_EQUILIBRIUM_TRANSITS;
+            points.push((r.requested, dif, inertial));
         }
-        let mut entry = serde_json::json!({
-            "strain_rate_per_s": r.requested,
-            "dir": r.dir.file_name().map(|n| n.to_string_lossy().into_owned()),
-            "peak_stress_pa": p,
-            "dif": dif,
-            "strain_at_peak": e,
-        });
-        match &r.result {
-            Ok(j) => {
-                for k in [
-                    "simulated_strain_rate_per_s",
-                    "time_scale",
-                    "wave_transits_to_failure",
-                    "stop_reason",
-                    "fragments",
-                    "notes",
-                ] {
-                    if let Some(v) = j.summary.get(k) {
-                        entry[k] = v.clone();
-                    }
-                }
-            }
-            Err(m) => entry["error"] = serde_json::json!(m),
-        }
-        entries.push(entry);
+        entries.push(sweep_entry(
+            serde_json::json!({
+                "strain_rate_per_s": r.requested,
+                "dir": r.dir.file_name().map(|n| n.to_string_lossy().into_owned()),
+                "peak_stress_pa": p,
+                "dif": dif,
+                "strain_at_peak": e,
+            }),
+            r,
+            &[
+                "simulated_strain_rate_per_s",
+                "time_scale",
+                "wave_transits_to_failure",
+                "stop_reason",
+                "fragments",
+                "notes",
+            ],
+        ));
     }
-    let io = |what: &str, e: std::io::Error| failed(format!("cannot write {what}: {e}"));
-    mca_io::atomic::write_atomic(&dir.join("dif.csv"), csv.as_bytes())
-        .map_err(|e| io("dif.csv", e))?;
+    let rows: Vec<String> = entries
+        .iter()
+        .map(|e| {
+            let f = |k: &str| e[k].as_f64().unwrap_or(f64::NAN);
+            format!(
+                "{:e}  {:.4e}  {:.3}  {:.3e}",
+                f("strain_rate_per_s"),
+                f("peak_stress_pa"),
+                f("dif"),
+                f("strain_at_peak")
+            )
+        })
+        .collect();
     let summary = serde_json::json!({
         "test": test.params.kind.name(),
         "reference_rate_per_s": reference,
@@ -1674,107 +1735,28 @@ fn write_sweep(
         "wall_time_s": wall,
         "rates": entries,
     });
-    let mut text = serde_json::to_string_pretty(&summary).unwrap_or_default();
-    text.push('\n');
-    mca_io::atomic::write_atomic(&dir.join("sweep.json"), text.as_bytes())
-        .map_err(|e| io("sweep.json", e))?;
-    if !dif_points.is_empty() {
-        use mca_lab::protocol::MIN_EQUILIBRIUM_TRANSITS;
-        let pick = |inertial: bool| -> Vec<(f64, f64)> {
-            dif_points
-                .iter()
-                .filter(|p| (p.2 < MIN_EQUILIBRIUM_TRANSITS) == inertial)
-                .map(|p| (p.0, p.1))
-                .collect()
-        };
-        let mut series = vec![
-            Series {
-                points: dif_points.iter().map(|p| (p.0, p.1)).collect(),
-                color: [40, 80, 200],
-                markers: false,
-                label: format!("{}, simulated", test.params.kind.name()),
-            },
-            Series {
-                points: pick(false),
-                color: [40, 80, 200],
-                markers: true,
-                label: String::new(),
-            },
-        ];
-        let inertial = pick(true);
-        if !inertial.is_empty() {
-            series.push(Series {
-                points: inertial,
-                color: [200, 120, 0],
-                markers: true,
-                label: "fewer than 4 wave transits to failure: inertia".into(),
-            });
-        }
-        log_x_plot(&dir.join("dif.png"), &series, "strain rate [1/s]", "DIF")
-            .map_err(|e| io("dif.png", e))?;
-    }
-    let palette: [[u8; 3]; 8] = [
-        [40, 80, 200],
-        [200, 40, 40],
-        [40, 160, 60],
-        [200, 130, 0],
-        [130, 40, 170],
-        [0, 150, 160],
-        [120, 120, 120],
-        [0, 0, 0],
-    ];
-    let curves: Vec<Series> = runs
-        .iter()
-        .enumerate()
-        .filter_map(|(k, r)| {
-            let j = r.result.as_ref().ok()?;
-            Some(Series {
-                points: j
-                    .curve
-                    .iter()
-                    .map(|(e, s)| (e.abs(), s.abs() / 1e6))
-                    .collect(),
-                color: palette[k % palette.len()],
-                markers: false,
-                label: format_quantity(r.requested, Dim::Rate),
-            })
-        })
-        .collect();
-    if !curves.is_empty() {
-        let x = if test.params.kind == mca_lab::protocol::TestKind::Shear {
-            "shear strain"
-        } else {
-            "strain"
-        };
-        linear_plot(&dir.join("stress_strain.png"), &curves, x, "stress [MPa]")
-            .map_err(|e| io("stress_strain.png", e))?;
-    }
+    let shear = test.params.kind == mca_lab::protocol::TestKind::Shear;
+    write_sweep_files(
+        dir,
+        runs,
+        SweepFiles {
+            csv,
+            summary,
+            points,
+            line: format!("{}, simulated", test.params.kind.name()),
+            flag: "fewer than 4 wave transits to failure: inertia".into(),
+            dif_x: "strain rate [1/s]",
+            curve_x: if shear { "shear strain" } else { "strain" },
+            swept: Swept::Rates,
+        },
+    )?;
     println!("rate [1/s]  peak [Pa]  DIF  strain at peak");
-    for e in summary["rates"].as_array().into_iter().flatten() {
-        println!(
-            "{:e}  {:.4e}  {:.3}  {:.3e}",
-            e["strain_rate_per_s"].as_f64().unwrap_or(f64::NAN),
-            e["peak_stress_pa"].as_f64().unwrap_or(f64::NAN),
-            e["dif"].as_f64().unwrap_or(f64::NAN),
-            e["strain_at_peak"].as_f64().unwrap_or(f64::NAN)
-        );
+    for row in rows {
+        println!("{row}");
     }
     println!(
         "dif.csv, dif.png and stress_strain.png written to {}",
         dir.display()
     );
-    let failures: Vec<String> = runs
-        .iter()
-        .filter_map(|r| {
-            r.result
-                .as_ref()
-                .err()
-                .map(|m| format!("rate {}: {m}", format_quantity(r.requested, Dim::Rate)))
-        })
-        .collect();
-    if failures.is_empty() {
-        Ok(())
-    } else {
-        Err(failed(failures.join("\n")))
-    }
+    sweep_failures(runs, Swept::Rates)
 }

@@ -297,14 +297,6 @@ pub(crate) fn compare(dirs: &[std::path::PathBuf], out: &Path, force: bool) -> R
             out.display()
         )));
     }
-    let palette: [[u8; 3]; 6] = [
-        [40, 80, 200],
-        [200, 40, 40],
-        [40, 160, 60],
-        [200, 130, 0],
-        [130, 40, 170],
-        [0, 150, 160],
-    ];
     let mut series = Vec::new();
     for (k, dir) in dirs.iter().enumerate() {
         let file = dir.join("dif.csv");
@@ -345,7 +337,7 @@ pub(crate) fn compare(dirs: &[std::path::PathBuf], out: &Path, force: bool) -> R
             .file_name()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_else(|| dir.display().to_string());
-        let color = palette[k % palette.len()];
+        let color = crate::PALETTE[k % crate::PALETTE.len()];
         series.push(Series {
             points: points.clone(),
             color,

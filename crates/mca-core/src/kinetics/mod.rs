@@ -25,7 +25,9 @@ use serde::{Deserialize, Serialize};
 pub enum TimeLaw {
     /// The same time at every stress [s].
     Constant(f64),
-    /// Times [s] at increasing stress ratios, not increasing with stress.
+    /// Times [s] at increasing stress ratios, not increasing with stress
+    /// (so the first time is the longest and the last the shortest; build
+    /// it with [`TimeLaw::table`] to have that checked).
     Table {
         /// Stress ratios, strictly increasing [-].
         ratio: Vec<f64>,
@@ -132,7 +134,7 @@ impl TimeLaw {
     pub fn min_time(&self) -> f64 {
         match self {
             TimeLaw::Constant(t) => *t,
-            TimeLaw::Table { time, .. } => time.iter().cloned().fold(f64::INFINITY, f64::min),
+            TimeLaw::Table { time, .. } => time[time.len() - 1],
         }
     }
 
@@ -141,7 +143,7 @@ impl TimeLaw {
     pub fn max_time(&self) -> f64 {
         match self {
             TimeLaw::Constant(t) => *t,
-            TimeLaw::Table { time, .. } => time.iter().cloned().fold(0.0, f64::max),
+            TimeLaw::Table { time, .. } => time[0],
         }
     }
 
