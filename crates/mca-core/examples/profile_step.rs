@@ -1,5 +1,6 @@
 //! Run the 100 000-element elastic benchmark case for a number of steps and
-//! print the stage timers (for profiling: `cargo run --release --example profile_step`).
+//! print the stage timers (for profiling:
+//! `cargo run --release --example profile_step -- STEPS ELEMENTS [elastic|kinetic]`).
 use glam::DVec3;
 use mca_core::{Lattice, Material, Shape, Simulation, Specimen, SpecimenSpec};
 
@@ -37,6 +38,39 @@ fn main() {
     };
     let n = spec.positions.len();
     let mut sim = Simulation::new(&spec, vec![mat], vec![0; n], 0.15).unwrap();
+    for (k, v) in sim.elements.vel.iter_mut().enumerate() {
+        *v = DVec3::new((k as f64 * 0.37).sin(), (k as f64 * 0.91).cos(), 0.0) * 0.1;
+    }
+    if std::env::args().nth(3).as_deref() == Some("kinetic") {
+        use mca_core::fracture::DruckerPrager;
+        use mca_core::kinetics::{Kinetics, TimeLaw};
+        use mca_core::plasticity::{Hardening, Nikolaevsky};
+        let m = &mut sim.materials[0];
+        m.plasticity = Some(Nikolaevsky {
+            yield_stress: 20e12,
+            alpha: 0.3,
+            dilatancy: 0.1,
+            hardening: Hardening::Linear { modulus: 0.0 },
+        });
+        m.fracture = Some(DruckerPrager {
+            compressive_strength: 60e12,
+            tensile_strength: 6e12,
+            weibull_modulus: None,
+            seed: 1,
+        });
+        m.friction = 0.5;
+        m.kinetics = Some(Kinetics {
+            relaxation_time: TimeLaw::Constant(2e-6),
+            incubation_time: TimeLaw::Constant(20e-6),
+            breaking_time: TimeLaw::Constant(0.5e-6),
+        });
+        let np = sim.pairs.len();
+        sim.pairs.window = vec![Default::default(); np];
+        sim.pairs.chi_prev = vec![0.0; np];
+        sim.pairs.eq_prev = vec![0.0; np];
+        sim.contact_detection = true;
+        sim.refresh();
+    }
     let t0 = std::time::Instant::now();
     for _ in 0..steps {
         sim.step();

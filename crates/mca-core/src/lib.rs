@@ -11,6 +11,7 @@
 pub mod fracture;
 pub mod fragments;
 pub mod geometry;
+pub mod kernels;
 pub mod kinetics;
 pub mod material;
 pub mod math;

@@ -44,6 +44,7 @@ impl Sym {
     }
 
     /// Deviator `s = σ − σ_mean I`.
+    #[inline]
     pub fn deviator(&self) -> Sym {
         let m = self.mean();
         let a = self.0;
@@ -51,12 +52,14 @@ impl Sym {
     }
 
     /// `s : s` counting the off-diagonal terms twice.
+    #[inline]
     pub fn ddot_self(&self) -> f64 {
         let a = self.0;
         a[0] * a[0] + a[1] * a[1] + a[2] * a[2] + 2.0 * (a[3] * a[3] + a[4] * a[4] + a[5] * a[5])
     }
 
     /// Stress intensity (von Mises equivalent stress) `√(3/2 s:s)`.
+    #[inline]
     pub fn von_mises(&self) -> f64 {
         (1.5 * self.deviator().ddot_self()).sqrt()
     }

@@ -25,8 +25,9 @@
 //! element then gathers its pairs' values in a fixed order through a CSR
 //! incidence list, so results are bit-identical for any number of threads.
 
+use crate::kernels::{self, CHUNK};
 use crate::kinetics::incubation::{self, Window};
-use crate::law::elastic::{normal_split, tangential_split, SideParams};
+use crate::law::elastic::SideParams;
 use crate::material::{ElasticConstants, Material};
 use crate::math::Sym;
 use crate::sim::{Dimension, Simulation};
@@ -36,6 +37,8 @@ use rayon::prelude::*;
 use std::time::{Duration, Instant};
 
 const MIN_LEN: usize = 1024;
+/// Chunks of pairs per parallel task.
+const MIN_CHUNKS: usize = MIN_LEN / CHUNK;
 
 /// Sum in fixed chunks, so that the result does not depend on the number of
 /// threads.
@@ -45,21 +48,40 @@ pub fn det_sum(v: &[f64]) -> f64 {
 }
 
 /// Names of the timed stages, in order.
-pub const STAGE_NAMES: [&str; 7] = [
+pub const STAGE_NAMES: [&str; 11] = [
     "kick+drift",
+    "contact search",
     "pair kinematics",
     "volumetric predictor",
-    "normal split",
+    "normal predictor",
+    "mean corrector",
+    "normal corrector",
     "element gather",
+    "plasticity",
+    "fracture",
     "loading",
-    "plasticity+fracture",
 ];
+
+/// Indices into [`STAGE_NAMES`].
+mod stage {
+    pub const KICK: usize = 0;
+    pub const SEARCH: usize = 1;
+    pub const KINEMATICS: usize = 2;
+    pub const VOLUMETRIC: usize = 3;
+    pub const PREDICTOR: usize = 4;
+    pub const MEAN: usize = 5;
+    pub const CORRECTOR: usize = 6;
+    pub const GATHER: usize = 7;
+    pub const PLASTICITY: usize = 8;
+    pub const FRACTURE: usize = 9;
+    pub const LOADING: usize = 10;
+}
 
 /// Wall time spent in each stage.
 #[derive(Clone, Debug, Default)]
 pub struct StageTimers {
     /// Accumulated time per stage, in the order of [`STAGE_NAMES`].
-    pub total: [Duration; 7],
+    pub total: [Duration; STAGE_NAMES.len()],
 }
 
 impl StageTimers {
@@ -237,27 +259,30 @@ impl Simulation {
             let s = self.average_stress();
             self.cell.update_control(&s);
         }
-        self.ws.timers.add(5, &mut clock);
+        self.ws.timers.add(stage::LOADING, &mut clock);
         self.drift(t_half);
-        self.ws.timers.add(0, &mut clock);
+        self.ws.timers.add(stage::KICK, &mut clock);
         if self.contact_detection {
             self.update_contacts();
-            self.ws.timers.add(5, &mut clock);
+            self.ws.timers.add(stage::SEARCH, &mut clock);
         }
         self.pair_kinematics();
-        self.ws.timers.add(1, &mut clock);
+        self.ws.timers.add(stage::KINEMATICS, &mut clock);
         self.volumetric_predictor();
-        self.ws.timers.add(2, &mut clock);
+        self.ws.timers.add(stage::VOLUMETRIC, &mut clock);
         self.normal_predictor();
+        self.ws.timers.add(stage::PREDICTOR, &mut clock);
         self.mean_corrector();
+        self.ws.timers.add(stage::MEAN, &mut clock);
         self.normal_corrector();
-        self.ws.timers.add(3, &mut clock);
+        self.ws.timers.add(stage::CORRECTOR, &mut clock);
         self.gather_stress_force(true);
-        self.ws.timers.add(4, &mut clock);
-        if self.ws.has_plasticity {
-            self.plastic_return();
+        self.ws.timers.add(stage::GATHER, &mut clock);
+        // Without a yielding element the gather would give the same bits.
+        if self.ws.has_plasticity && self.plastic_return() {
             self.gather_stress_force(false);
         }
+        self.ws.timers.add(stage::PLASTICITY, &mut clock);
         if self.ws.has_fracture {
             // The energy a break releases includes what the other bonds of
             // the two elements lose with their many-body term, so it is
@@ -283,7 +308,7 @@ impl Simulation {
                 self.energy.fracture += before - self.elastic_energy();
             }
         }
-        self.ws.timers.add(6, &mut clock);
+        self.ws.timers.add(stage::FRACTURE, &mut clock);
         if !self.loads.is_empty() {
             self.apply_loads(t_half, self.time + dt);
         }
@@ -292,7 +317,7 @@ impl Simulation {
         self.steps += 1;
         self.half_kick();
         self.apply_drivers(self.time);
-        self.ws.timers.add(0, &mut clock);
+        self.ws.timers.add(stage::KICK, &mut clock);
     }
 
     /// Half a kick of the velocities and spins with the current forces,
@@ -409,9 +434,13 @@ impl Simulation {
         let half = 0.5 * self.skin;
         let moved = self.pos_at_search.len() != e.len()
             || e.pos
-                .par_iter()
-                .zip(self.pos_at_search.par_iter())
-                .any(|(a, b)| (*a - *b).length_squared() > half * half);
+                .par_chunks(MIN_LEN)
+                .zip(self.pos_at_search.par_chunks(MIN_LEN))
+                .any(|(a, b)| {
+                    a.iter()
+                        .zip(b)
+                        .any(|(a, b)| (*a - *b).length_squared() > half * half)
+                });
         if !moved || e.pos.par_iter().any(|x| !x.is_finite()) {
             return;
         }
@@ -507,79 +536,50 @@ impl Simulation {
         }
     }
 
-    /// Stage 3: pair kinematics, objective rotation and the tangential law.
+    /// Stage 3: pair kinematics, objective rotation and the tangential law
+    /// ([`kernels::pair_kinematics`] over chunks of pairs).
     fn pair_kinematics(&mut self) {
-        let dt = self.dt;
         let e = &self.elements;
-        let (pos, omega, mat) = (&e.pos, &e.omega, &e.material);
-        let cell = &self.cell;
         let ws = &mut self.ws;
-        let (consts, inv_den) = (&ws.consts, &ws.inv_den);
         let p = &mut self.pairs;
-        let (pi, pj, img, qi, qj, area) = (&p.i, &p.j, &p.image, &p.q_i, &p.q_j, &p.area);
+        let inp = |k0: usize| kernels::KinematicsIn {
+            pos: &e.pos,
+            omega: &e.omega,
+            material: &e.material,
+            consts: &ws.consts,
+            cell: &self.cell,
+            dt: self.dt,
+            i: &p.i[k0..],
+            j: &p.j[k0..],
+            image: &p.image[k0..],
+            q_i: &p.q_i[k0..],
+            q_j: &p.q_j[k0..],
+            area: &p.area[k0..],
+            inv_den: &ws.inv_den[k0..],
+        };
         (
-            p.tau_i.par_iter_mut(),
-            p.tau_j.par_iter_mut(),
-            p.rvec.par_iter_mut(),
-            ws.dr.par_iter_mut(),
-            ws.r.par_iter_mut(),
-            ws.n.par_iter_mut(),
-            ws.de.par_iter_mut(),
+            p.tau_i.par_chunks_mut(CHUNK),
+            p.tau_j.par_chunks_mut(CHUNK),
+            p.rvec.par_chunks_mut(CHUNK),
+            ws.dr.par_chunks_mut(CHUNK),
+            ws.r.par_chunks_mut(CHUNK),
+            ws.n.par_chunks_mut(CHUNK),
+            ws.de.par_chunks_mut(CHUNK),
         )
             .into_par_iter()
-            .with_min_len(MIN_LEN)
+            .with_min_len(MIN_CHUNKS)
             .enumerate()
-            .for_each(|(k, (ti, tj, rv, dr, r, n, de))| {
-                let (i, j) = (pi[k] as usize, pj[k] as usize);
-                let im = img[k];
-                let mut rnew = pos[j] - pos[i];
-                if im != [0, 0, 0] {
-                    rnew += cell.image_offset(im);
-                }
-                let rold = *rv;
-                let r_new = rnew.length();
-                // The length and normal of the last step, kept in the
-                // workspace (the same bits as computed from `rold`).
-                let (r_old, n_old) = (*r, *n);
-                let n_new = rnew * (1.0 / r_new);
-                // F7: carry the stored shear with the pair's rotation (one
-                // rotation for both sides), then the mean twist about the new
-                // normal, then drop any normal residue.
-                let kx = n_old.cross(n_new);
-                let c = n_old.dot(n_new);
-                let kc = kx * (1.0 / (1.0 + c));
-                let phi = 0.5 * (omega[i] + omega[j]).dot(n_new) * dt;
-                let p2 = phi * phi;
-                let (cp, sp_) = (1.0 - 0.5 * p2, phi * (1.0 - p2 / 6.0));
-                let carry = |t: DVec3| -> DVec3 {
-                    let a = c * t + kx.cross(t) + kc * kx.dot(t);
-                    let b = cp * a + sp_ * n_new.cross(a);
-                    b - b.dot(n_new) * n_new
+            .for_each(|(c, (tau_i, tau_j, rvec, dr, r, n, de))| {
+                let out = kernels::KinematicsOut {
+                    tau_i,
+                    tau_j,
+                    rvec,
+                    dr,
+                    r,
+                    n,
+                    de,
                 };
-                let (a, b) = (carry(*ti), carry(*tj));
-                // F5/F6: slip of the contact point. The contact-point
-                // distances scale with the current length, so the rotation
-                // term is dt (q_i ω_i + q_j ω_j) × r_mid / r⁰.
-                let (q_i, q_j) = (qi[k], qj[k]);
-                let rmid = 0.5 * (rold + rnew);
-                let rot = (dt / (q_i + q_j)) * (q_i * omega[i] + q_j * omega[j]).cross(rmid);
-                let du = rnew - rold - rot;
-                let dl = du - du.dot(n_new) * n_new;
-                let sp = side_params(consts, mat[i], mat[j], q_i, q_j, inv_den[k]);
-                if a != b {
-                    let (ea, eb) = tangential_split(a, b, DVec3::ZERO, &sp);
-                    let u = |q: f64, g: f64, t: DVec3| area[k] * q / (4.0 * g) * t.length_squared();
-                    *de += u(q_i, sp.g_i, a) + u(q_j, sp.g_j, b)
-                        - u(q_i, sp.g_i, ea)
-                        - u(q_j, sp.g_j, eb);
-                }
-                let (a, b) = tangential_split(a, b, dl, &sp);
-                *ti = a;
-                *tj = b;
-                *rv = rnew;
-                *dr = r_new - r_old;
-                *r = r_new;
-                *n = n_new;
+                kernels::pair_kinematics(&inp(c * CHUNK), out);
             });
     }
 
@@ -608,13 +608,26 @@ impl Simulation {
         let ws = &mut self.ws;
         let (dr, dm, consts, inv_den) = (&ws.dr, &ws.dm, &ws.consts, &ws.inv_den);
         ws.trial
-            .par_iter_mut()
-            .with_min_len(MIN_LEN)
+            .par_chunks_mut(CHUNK)
+            .with_min_len(MIN_CHUNKS)
             .enumerate()
-            .for_each(|(k, tr)| {
-                let (i, j) = (p.i[k] as usize, p.j[k] as usize);
-                let sp = side_params(consts, mat[i], mat[j], p.q_i[k], p.q_j[k], inv_den[k]);
-                *tr = normal_split(p.sigma_i[k], p.sigma_j[k], dr[k], dm[i], dm[j], &sp).sigma;
+            .for_each(|(c, tr)| {
+                let k0 = c * CHUNK;
+                let inp = kernels::NormalIn {
+                    dm,
+                    material: mat,
+                    consts,
+                    i: &p.i[k0..],
+                    j: &p.j[k0..],
+                    q_i: &p.q_i[k0..],
+                    q_j: &p.q_j[k0..],
+                    inv_den: &inv_den[k0..],
+                    sigma_i: &p.sigma_i[k0..],
+                    sigma_j: &p.sigma_j[k0..],
+                    dr: &dr[k0..],
+                    equalize: None,
+                };
+                kernels::normal_split(&inp, tr, &mut []);
             });
     }
 
@@ -675,6 +688,11 @@ impl Simulation {
                 bt[k] / 3.0
             }
         };
+        // Only a one-sided plastic correction leaves the sides unequal.
+        let bond_means: Option<Vec<f64>> = self
+            .ws
+            .has_plasticity
+            .then(|| (0..mat.len()).map(bond_mean).collect());
         let p = &mut self.pairs;
         let ws = &mut self.ws;
         let (dr, dm, n, r, consts, inv_den) =
@@ -682,119 +700,132 @@ impl Simulation {
         let (pi, pj, qi, qj, state, area) = (&p.i, &p.j, &p.q_i, &p.q_j, &p.state, &p.area);
         let (p_t0, p_s0, p_tau0) = (&p.break_t0, &p.break_s0, &p.break_tau0);
         (
-            p.sigma_i.par_iter_mut(),
-            p.sigma_j.par_iter_mut(),
-            p.tau_i.par_iter_mut(),
-            p.tau_j.par_iter_mut(),
-            ws.t_i.par_iter_mut(),
-            ws.t_j.par_iter_mut(),
-            ws.de.par_iter_mut(),
-            ws.de_fric.par_iter_mut(),
-            ws.de_break.par_iter_mut(),
+            p.sigma_i.par_chunks_mut(CHUNK),
+            p.sigma_j.par_chunks_mut(CHUNK),
+            p.tau_i.par_chunks_mut(CHUNK),
+            p.tau_j.par_chunks_mut(CHUNK),
+            ws.t_i.par_chunks_mut(CHUNK),
+            ws.t_j.par_chunks_mut(CHUNK),
+            ws.de.par_chunks_mut(CHUNK),
+            ws.de_fric.par_chunks_mut(CHUNK),
+            ws.de_break.par_chunks_mut(CHUNK),
         )
             .into_par_iter()
-            .with_min_len(MIN_LEN)
+            .with_min_len(MIN_CHUNKS)
             .enumerate()
-            .for_each(|(k, (si, sj, taui, tauj, ti, tj, de, dfric, dbreak))| {
-                let (i, j) = (pi[k] as usize, pj[k] as usize);
-                let (mi, mj) = (mat[i], mat[j]);
-                match state[k] {
-                    PairState::Bonded => {
-                        let sp = side_params(consts, mi, mj, qi[k], qj[k], inv_den[k]);
-                        if *si != *sj {
+            .for_each(|(c, (si, sj, taui, tauj, ti, tj, de, dfric, dbreak))| {
+                let k0 = c * CHUNK;
+                let len = si.len();
+                // Every pair's split as a bond (vectorized), then the law of
+                // its state.
+                let mut bond = [0.0f64; CHUNK];
+                let mut lost = [0.0f64; CHUNK];
+                let inp = kernels::NormalIn {
+                    dm,
+                    material: mat,
+                    consts,
+                    i: &pi[k0..],
+                    j: &pj[k0..],
+                    q_i: &qi[k0..],
+                    q_j: &qj[k0..],
+                    inv_den: &inv_den[k0..],
+                    sigma_i: si,
+                    sigma_j: sj,
+                    dr: &dr[k0..],
+                    equalize: bond_means.as_deref().map(|b| (b, &area[k0..])),
+                };
+                kernels::normal_split(&inp, &mut bond[..len], &mut lost[..len]);
+                for l in 0..len {
+                    let k = k0 + l;
+                    let (i, j) = (pi[k] as usize, pj[k] as usize);
+                    let (mi, mj) = (mat[i], mat[j]);
+                    match state[k] {
+                        PairState::Bonded => {
                             // Sides left unequal by a one-sided plastic
                             // correction are pulled together by the split;
                             // the energy that takes is booked as plastic.
-                            let eq = normal_split(*si, *sj, 0.0, 0.0, 0.0, &sp).sigma;
-                            let (mbi, mbj) = (bond_mean(i), bond_mean(j));
-                            let u = |q: f64, g: f64, d: f64, s: f64, m: f64| {
-                                area[k] * q / (4.0 * g) * (s * s - d * s * m)
-                            };
-                            *de += u(sp.q_i, sp.g_i, sp.d_i, *si, mbi)
-                                + u(sp.q_j, sp.g_j, sp.d_j, *sj, mbj)
-                                - u(sp.q_i, sp.g_i, sp.d_i, eq, mbi)
-                                - u(sp.q_j, sp.g_j, sp.d_j, eq, mbj);
-                        }
-                        let s = normal_split(*si, *sj, dr[k], dm[i], dm[j], &sp);
-                        *si = s.sigma;
-                        *sj = s.sigma;
-                    }
-                    PairState::Breaking => {
-                        // K3: the bond law, then its capacity capped by
-                        // φ = 1 − (t − t₀)/t_br: σ̄ ≤ φσ₀ (compression is
-                        // not capped), |τ̄| ≤ φτ₀ + μ max(−σ̄, 0).
-                        let sp = side_params(consts, mi, mj, qi[k], qj[k], inv_den[k]);
-                        let s = normal_split(*si, *sj, dr[k], dm[i], dm[j], &sp);
-                        let t_br = t_break[mi as usize];
-                        let phi = (1.0 - (t_end - p_t0[k]) / t_br).clamp(0.0, 1.0);
-                        let (mbi, mbj) = (bond_mean(i), bond_mean(j));
-                        let mut sig = s.sigma;
-                        let cap_n = phi * p_s0[k] as f64;
-                        let mut lost = 0.0;
-                        if sig > cap_n {
-                            let d = sig - cap_n;
-                            // Dissipation 2B(new, trial − new) per side.
-                            lost += area[k] * sp.q_i / (2.0 * sp.g_i)
-                                * (cap_n * d - 0.5 * sp.d_i * mbi * d)
-                                + area[k] * sp.q_j / (2.0 * sp.g_j)
-                                    * (cap_n * d - 0.5 * sp.d_j * mbj * d);
-                            sig = cap_n;
-                        }
-                        *si = sig;
-                        *sj = sig;
-                        let mu =
-                            0.5 * (consts[mi as usize].friction + consts[mj as usize].friction);
-                        let cap_t = phi * p_tau0[k] as f64 + mu * (-sig).max(0.0);
-                        let t = (0.5 * (*taui + *tauj)).length();
-                        if t > cap_t {
-                            let f = if t > 0.0 { cap_t / t } else { 0.0 };
-                            lost += f
-                                * (1.0 - f)
-                                * area[k]
-                                * (sp.q_i * taui.length_squared() / (2.0 * sp.g_i)
-                                    + sp.q_j * tauj.length_squared() / (2.0 * sp.g_j));
-                            *taui *= f;
-                            *tauj *= f;
-                        }
-                        *dbreak = lost;
-                    }
-                    PairState::Contact => {
-                        let (a, b) = (&consts[mi as usize], &consts[mj as usize]);
-                        let r0 = qi[k] + qj[k];
-                        let h = r[k] - r0;
-                        if h < 0.0 {
-                            // Two half-lengths in series.
-                            let ec = r0 / (qi[k] / a.contact_modulus + qj[k] / b.contact_modulus);
-                            let sig = ec * h / r0;
-                            *si = sig;
-                            *sj = sig;
-                            let mu = 0.5 * (a.friction + b.friction);
-                            let tbar = 0.5 * (*taui + *tauj);
-                            let cap = mu * sig.abs();
-                            let t = tbar.length();
-                            if t > cap {
-                                let f = if t > 0.0 { cap / t } else { 0.0 };
-                                // Coulomb slip dissipates τ_new·Δl_slip: with
-                                // the side compliance q/(2G) that is
-                                // S q/(2G) |τ*|² f (1 − f) per side (the
-                                // predictor τ* itself never did work).
-                                let w = f * (1.0 - f) * area[k];
-                                *dfric = w
-                                    * (qi[k] * taui.length_squared() / (2.0 * a.g)
-                                        + qj[k] * tauj.length_squared() / (2.0 * b.g));
-                                *taui *= f;
-                                *tauj *= f;
+                            if bond_means.is_some() {
+                                de[l] += lost[l];
                             }
-                        } else {
-                            *si = 0.0;
-                            *sj = 0.0;
-                            *taui = DVec3::ZERO;
-                            *tauj = DVec3::ZERO;
+                            si[l] = bond[l];
+                            sj[l] = bond[l];
+                        }
+                        PairState::Breaking => {
+                            // K3: the bond law, then its capacity capped by
+                            // φ = 1 − (t − t₀)/t_br: σ̄ ≤ φσ₀ (compression
+                            // is not capped), |τ̄| ≤ φτ₀ + μ max(−σ̄, 0).
+                            let sp = side_params(consts, mi, mj, qi[k], qj[k], inv_den[k]);
+                            let t_br = t_break[mi as usize];
+                            let phi = (1.0 - (t_end - p_t0[k]) / t_br).clamp(0.0, 1.0);
+                            let (mbi, mbj) = (bond_mean(i), bond_mean(j));
+                            let mut sig = bond[l];
+                            let cap_n = phi * p_s0[k] as f64;
+                            let mut energy = 0.0;
+                            if sig > cap_n {
+                                let d = sig - cap_n;
+                                // Dissipation 2B(new, trial − new) per side.
+                                energy += area[k] * sp.q_i / (2.0 * sp.g_i)
+                                    * (cap_n * d - 0.5 * sp.d_i * mbi * d)
+                                    + area[k] * sp.q_j / (2.0 * sp.g_j)
+                                        * (cap_n * d - 0.5 * sp.d_j * mbj * d);
+                                sig = cap_n;
+                            }
+                            si[l] = sig;
+                            sj[l] = sig;
+                            let mu =
+                                0.5 * (consts[mi as usize].friction + consts[mj as usize].friction);
+                            let cap_t = phi * p_tau0[k] as f64 + mu * (-sig).max(0.0);
+                            let t = (0.5 * (taui[l] + tauj[l])).length();
+                            if t > cap_t {
+                                let f = if t > 0.0 { cap_t / t } else { 0.0 };
+                                energy += f
+                                    * (1.0 - f)
+                                    * area[k]
+                                    * (sp.q_i * taui[l].length_squared() / (2.0 * sp.g_i)
+                                        + sp.q_j * tauj[l].length_squared() / (2.0 * sp.g_j));
+                                taui[l] *= f;
+                                tauj[l] *= f;
+                            }
+                            dbreak[l] = energy;
+                        }
+                        PairState::Contact => {
+                            let (a, b) = (&consts[mi as usize], &consts[mj as usize]);
+                            let r0 = qi[k] + qj[k];
+                            let h = r[k] - r0;
+                            if h < 0.0 {
+                                // Two half-lengths in series.
+                                let ec =
+                                    r0 / (qi[k] / a.contact_modulus + qj[k] / b.contact_modulus);
+                                let sig = ec * h / r0;
+                                si[l] = sig;
+                                sj[l] = sig;
+                                let mu = 0.5 * (a.friction + b.friction);
+                                let tbar = 0.5 * (taui[l] + tauj[l]);
+                                let cap = mu * sig.abs();
+                                let t = tbar.length();
+                                if t > cap {
+                                    let f = if t > 0.0 { cap / t } else { 0.0 };
+                                    // Coulomb slip dissipates τ_new·Δl_slip:
+                                    // with the side compliance q/(2G) that is
+                                    // S q/(2G) |τ*|² f (1 − f) per side (the
+                                    // predictor τ* itself never did work).
+                                    let w = f * (1.0 - f) * area[k];
+                                    dfric[l] = w
+                                        * (qi[k] * taui[l].length_squared() / (2.0 * a.g)
+                                            + qj[k] * tauj[l].length_squared() / (2.0 * b.g));
+                                    taui[l] *= f;
+                                    tauj[l] *= f;
+                                }
+                            } else {
+                                si[l] = 0.0;
+                                sj[l] = 0.0;
+                                taui[l] = DVec3::ZERO;
+                                tauj[l] = DVec3::ZERO;
+                            }
                         }
                     }
                 }
-                *ti = *si * n[k] + *taui;
-                *tj = *sj * n[k] + *tauj;
+                kernels::tractions(&n[k0..], (si, sj), (taui, tauj), (ti, tj));
             });
         if self.ws.has_plasticity {
             // Equalization of sides (after plastic corrections) and the
@@ -890,8 +921,9 @@ impl Simulation {
 
     /// Plastic return of every yielding element (F22) and its correction
     /// passed on to the element's side of each pair (F23); the elastic
-    /// energy the corrections remove is booked as plastic work.
-    fn plastic_return(&mut self) {
+    /// energy the corrections remove is booked as plastic work. Returns
+    /// whether any element yielded.
+    fn plastic_return(&mut self) -> bool {
         let dt = self.dt;
         let materials = &self.materials;
         let consts = &self.ws.consts;
@@ -938,7 +970,7 @@ impl Simulation {
                 }
             });
         if self.ws.plastic.iter().all(|p| p.is_none()) {
-            return;
+            return false;
         }
 
         let bond_means: Vec<f64> = (0..self.elements.len())
@@ -993,6 +1025,7 @@ impl Simulation {
             });
         self.energy.plastic += det_sum(&self.ws.de);
         self.ws.de.iter_mut().for_each(|v| *v = 0.0);
+        true
     }
 
     /// Drucker–Prager fracture of bonded pairs (F24, F25) on the element
@@ -1010,79 +1043,129 @@ impl Simulation {
         let (t, dt) = (self.time, self.dt);
         let p = &mut self.pairs;
         let kinetic = !p.window.is_empty();
-        let mut scratch_w = Vec::new();
-        let mut scratch_c = Vec::new();
-        let mut scratch_e = Vec::new();
-        let (windows, chis, eqs) = if kinetic {
-            (&mut p.window, &mut p.chi_prev, &mut p.eq_prev)
-        } else {
-            (&mut scratch_w, &mut scratch_c, &mut scratch_e)
-        };
         // Rings per pair: one, or the levels of a stress-dependent law.
         let levels = p.window_levels.max(1);
+        // Per material: ψ, σ_c, its incubation law and, for a constant
+        // time, the step's slot clock.
+        struct Frac<'a> {
+            psi: f64,
+            sc: f64,
+            law: Option<&'a crate::kinetics::TimeLaw>,
+            clock: Option<incubation::StepClock>,
+        }
+        let frac: Vec<Option<Frac>> = materials
+            .iter()
+            .map(|m| {
+                let dp = m.fracture.as_ref()?;
+                let law = m
+                    .kinetics
+                    .as_ref()
+                    .map(|kn| &kn.incubation_time)
+                    .filter(|l| l.max_time() > 0.0);
+                let clock = law
+                    .filter(|l| l.is_constant())
+                    .map(|l| incubation::StepClock::new(t, dt, l.max_time()));
+                Some(Frac {
+                    psi: dp.psi(),
+                    sc: dp.compressive_strength,
+                    law,
+                    clock,
+                })
+            })
+            .collect();
         let (pi, pj, qi, qj, state, strength) = (&p.i, &p.j, &p.q_i, &p.q_j, &p.state, &p.strength);
-        let test = |k: usize,
-                    w: Option<(&mut [Window], &mut f32, &mut f32)>|
-         -> Option<(usize, f64, f64, f64)> {
-            if state[k] != PairState::Bonded {
-                return None;
-            }
-            let (i, j) = (pi[k] as usize, pj[k] as usize);
-            let mi = &materials[e.material[i] as usize];
-            let m = if mi.fracture.is_some() {
-                mi
-            } else {
-                &materials[e.material[j] as usize]
-            };
-            let dp = m.fracture.as_ref()?;
-            let tp = crate::fracture::drucker_prager::pair_tensor(
-                &e.stress[i],
-                &e.stress[j],
-                qi[k],
-                qj[k],
-            );
-            let seq = dp.equivalent_stress(&tp);
-            let sc = dp.compressive_strength * strength[k];
-            let law = m
-                .kinetics
+        // The material whose strengths pair k takes.
+        let frac_of = |k: usize| -> Option<&Frac> {
+            frac[e.material[pi[k] as usize] as usize]
                 .as_ref()
-                .map(|kn| &kn.incubation_time)
-                .filter(|l| l.max_time() > 0.0);
-            match (w, law) {
-                (Some((win, chi_prev, eq_prev)), Some(law)) => {
-                    let e0 = *eq_prev as f64;
-                    let chi = incubation::advance(law, win, e0, seq, sc, t, dt);
-                    let c0 = *chi_prev as f64;
-                    *chi_prev = chi as f32;
-                    *eq_prev = seq as f32;
-                    if chi >= 1.0 {
-                        let f = ((1.0 - c0) / (chi - c0)).clamp(0.0, 1.0);
-                        Some((k, e0 + f * (seq - e0), tp.mean(), t + f * dt))
-                    } else {
-                        None
+                .or(frac[e.material[pj[k] as usize] as usize].as_ref())
+        };
+        let chunk = |c: usize,
+                     mut win: Option<(&mut [Window], &mut [f32], &mut [f32])>|
+         -> Vec<(usize, f64, f64, f64)> {
+            let k0 = c * CHUNK;
+            let len = CHUNK.min(state.len() - k0);
+            let mut psi = [0.0f64; CHUNK];
+            for (l, v) in psi[..len].iter_mut().enumerate() {
+                if let Some(f) = frac_of(k0 + l) {
+                    *v = f.psi;
+                }
+            }
+            let mut seq = [0.0f64; CHUNK];
+            let mut mean = [0.0f64; CHUNK];
+            kernels::pair_equivalent_stress(
+                &e.stress,
+                (&pi[k0..], &pj[k0..]),
+                (&qi[k0..], &qj[k0..]),
+                &psi,
+                (&mut seq[..len], &mut mean[..len]),
+            );
+            let mut found = Vec::new();
+            for l in 0..len {
+                let k = k0 + l;
+                if state[k] != PairState::Bonded {
+                    continue;
+                }
+                let Some(f) = frac_of(k) else {
+                    continue;
+                };
+                let (seq, sc) = (seq[l], f.sc * strength[k]);
+                match (win.as_mut(), f.law) {
+                    (Some((w, chis, eqs)), Some(law)) => {
+                        let e0 = eqs[l] as f64;
+                        let chi = match &f.clock {
+                            Some(clock) => {
+                                let g = 0.5 * (e0.max(0.0) + seq.max(0.0)) / sc;
+                                let w = &mut w[l * levels];
+                                w.add_clocked(g, clock);
+                                w.chi_clocked(clock, law.max_time())
+                            }
+                            None => incubation::advance(
+                                law,
+                                &mut w[l * levels..(l + 1) * levels],
+                                e0,
+                                seq,
+                                sc,
+                                t,
+                                dt,
+                            ),
+                        };
+                        let c0 = chis[l] as f64;
+                        chis[l] = chi as f32;
+                        eqs[l] = seq as f32;
+                        if chi >= 1.0 {
+                            let f = ((1.0 - c0) / (chi - c0)).clamp(0.0, 1.0);
+                            found.push((k, e0 + f * (seq - e0), mean[l], t + f * dt));
+                        }
+                    }
+                    _ => {
+                        if seq >= sc {
+                            found.push((k, seq, mean[l], t + dt));
+                        }
                     }
                 }
-                _ => (seq >= sc).then_some((k, seq, tp.mean(), t + dt)),
             }
+            found
         };
-        if kinetic {
+        let parts: Vec<Vec<_>> = if kinetic {
             (
-                windows.par_chunks_mut(levels),
-                chis.par_iter_mut(),
-                eqs.par_iter_mut(),
+                p.window.par_chunks_mut(levels * CHUNK),
+                p.chi_prev.par_chunks_mut(CHUNK),
+                p.eq_prev.par_chunks_mut(CHUNK),
             )
                 .into_par_iter()
-                .with_min_len(MIN_LEN)
+                .with_min_len(MIN_CHUNKS)
                 .enumerate()
-                .filter_map(|(k, (w, c, q))| test(k, Some((w, c, q))))
+                .map(|(c, (w, chis, eqs))| chunk(c, Some((w, chis, eqs))))
                 .collect()
         } else {
-            (0..state.len())
+            (0..state.len().div_ceil(CHUNK))
                 .into_par_iter()
-                .with_min_len(MIN_LEN)
-                .filter_map(|k| test(k, None))
+                .with_min_len(MIN_CHUNKS)
+                .map(|c| chunk(c, None))
                 .collect()
-        }
+        };
+        parts.concat()
     }
 
     /// Time of bond breaking t_br of pair `k` (0 without kinetics).

@@ -76,7 +76,74 @@ impl Window {
     }
 }
 
+/// The slot bookkeeping of one step of a ring with slots of a given length:
+/// the same for every pair, so it is worked out once per step
+/// ([`Window::add_clocked`], [`Window::chi_clocked`] give the bits of
+/// [`Window::add`] and [`Window::chi`]).
+#[derive(Clone, Copy, Debug)]
+pub struct StepClock {
+    t: f64,
+    dt: f64,
+    slot: f64,
+    /// End of the slot that holds `t`.
+    boundary: f64,
+    /// Ring index of that slot.
+    k: usize,
+    /// Whether the step crosses at most one slot boundary.
+    single: bool,
+    /// Ring index of the slot that holds `t + dt`.
+    cur: usize,
+    /// Phase of `t + dt` in its slot.
+    phase: f64,
+}
+
+impl StepClock {
+    /// The clock of the step from `t` to `t + dt` for a window of `t_inc`.
+    pub fn new(t: f64, dt: f64, t_inc: f64) -> StepClock {
+        let slot = t_inc / SLOTS as f64;
+        let s0 = (t / slot).floor();
+        let boundary = (s0 + 1.0) * slot;
+        let x = (t + dt) / slot;
+        let s = x.floor();
+        StepClock {
+            t,
+            dt,
+            slot,
+            boundary,
+            k: (s0 as i64).rem_euclid(SLOTS as i64) as usize,
+            single: t + dt <= boundary + slot,
+            cur: (s as i64).rem_euclid(SLOTS as i64) as usize,
+            phase: x - s,
+        }
+    }
+}
+
 impl Window {
+    /// [`Window::add`] with the step's bookkeeping done once.
+    #[inline]
+    pub fn add_clocked(&mut self, g: f64, c: &StepClock) {
+        if c.t + c.dt <= c.boundary {
+            self.partial += (g * c.dt) as f32;
+        } else if c.single {
+            let first = g * (c.boundary - c.t);
+            self.slots[c.k] = self.partial + first as f32;
+            self.partial = (g * (c.t + c.dt - c.boundary)) as f32;
+        } else {
+            self.add(g, c.t, c.dt, c.slot);
+        }
+    }
+
+    /// [`Window::chi`] at the end of the step of `c`.
+    #[inline]
+    pub fn chi_clocked(&self, c: &StepClock, t_inc: f64) -> f64 {
+        let mut sum = self.partial as f64;
+        for m in 1..SLOTS {
+            sum += self.slots[(c.cur + SLOTS - m) % SLOTS] as f64;
+        }
+        sum += (1.0 - c.phase) * self.slots[c.cur] as f64;
+        sum / t_inc
+    }
+
     /// The integral over the last `len` ≤ [`SLOTS`]·`slot` before `t` of a
     /// ring with slots of length `slot`: the partial slot, the full slots
     /// behind it, and the fraction of the next one still inside.

@@ -1,0 +1,460 @@
+//! Inner loops of the step over chunks of pairs, written so that the
+//! compiler vectorizes them across pairs.
+//!
+//! Each kernel first gathers what it needs of the two elements of every
+//! pair in the chunk into small local arrays (the only indirect loads), then
+//! runs a branch-free loop over the chunk that does the arithmetic. The loop
+//! is compiled twice: for the portable baseline and, on x86-64, for AVX2
+//! (chosen at run time). Both are the same IEEE operations in the same order
+//! (no fused multiply–add), so every build gives the same bits, and the
+//! results do not depend on the number of threads (each pair is computed
+//! alone).
+
+use crate::law::elastic::{tangential_split, SideParams};
+use crate::loading::Cell;
+use crate::material::ElasticConstants;
+use crate::math::Sym;
+use glam::DVec3;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Pairs per chunk: the unit of the kernels and of the parallel split.
+pub const CHUNK: usize = 256;
+
+static BASELINE_ONLY: AtomicBool = AtomicBool::new(false);
+
+/// Run the baseline versions even where AVX2 is available (for tests that
+/// compare the two).
+pub fn force_baseline(on: bool) {
+    BASELINE_ONLY.store(on, Ordering::Relaxed);
+}
+
+/// Which versions of the kernels run: "avx2" or "baseline".
+pub fn simd_level() -> &'static str {
+    if has_avx2() {
+        "avx2"
+    } else {
+        "baseline"
+    }
+}
+
+#[inline]
+fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        !BASELINE_ONLY.load(Ordering::Relaxed) && std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// Inputs of the pair-kinematics kernel for one chunk of pairs.
+pub struct KinematicsIn<'a> {
+    /// Element positions.
+    pub pos: &'a [DVec3],
+    /// Element angular velocities.
+    pub omega: &'a [DVec3],
+    /// Element materials.
+    pub material: &'a [u16],
+    /// Elastic constants per material.
+    pub consts: &'a [ElasticConstants],
+    /// The periodic cell (image offsets).
+    pub cell: &'a Cell,
+    /// Time step [s].
+    pub dt: f64,
+    /// First elements of the chunk's pairs.
+    pub i: &'a [u32],
+    /// Second elements.
+    pub j: &'a [u32],
+    /// Periodic images.
+    pub image: &'a [[i8; 3]],
+    /// q⁰_ij.
+    pub q_i: &'a [f64],
+    /// q⁰_ji.
+    pub q_j: &'a [f64],
+    /// Contact areas.
+    pub area: &'a [f64],
+    /// Split denominators 1/(G_i q_j + G_j q_i).
+    pub inv_den: &'a [f64],
+}
+
+/// State of the chunk's pairs that the kernel updates in place.
+pub struct KinematicsOut<'a> {
+    /// Tangential stress, side i.
+    pub tau_i: &'a mut [DVec3],
+    /// Tangential stress, side j.
+    pub tau_j: &'a mut [DVec3],
+    /// Centre-to-centre vector of the last step, replaced by the new one.
+    pub rvec: &'a mut [DVec3],
+    /// Δr (output).
+    pub dr: &'a mut [f64],
+    /// Length of the last step, replaced by the new one.
+    pub r: &'a mut [f64],
+    /// Unit normal of the last step, replaced by the new one.
+    pub n: &'a mut [DVec3],
+    /// Energy of the tangential equalization of unequal sides (added to).
+    pub de: &'a mut [f64],
+}
+
+/// Stage 3 for one chunk: pair kinematics, objective rotation of the stored
+/// shear (F7), slip of the contact point (F5, F6) and the tangential split
+/// (F12).
+pub fn pair_kinematics(inp: &KinematicsIn, out: KinematicsOut) {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2() {
+        // SAFETY: the CPU has AVX2 (checked just above).
+        return unsafe { pair_kinematics_avx2(inp, out) };
+    }
+    kinematics_impl(inp, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn pair_kinematics_avx2(inp: &KinematicsIn, out: KinematicsOut) {
+    kinematics_impl(inp, out)
+}
+
+#[inline(always)]
+fn kinematics_impl(inp: &KinematicsIn, out: KinematicsOut) {
+    let len = out.tau_i.len();
+    assert!(len <= CHUNK);
+    let (pi, pj, img) = (&inp.i[..len], &inp.j[..len], &inp.image[..len]);
+    let (qi, qj, area, inv_den) = (
+        &inp.q_i[..len],
+        &inp.q_j[..len],
+        &inp.area[..len],
+        &inp.inv_den[..len],
+    );
+    let KinematicsOut {
+        tau_i,
+        tau_j,
+        rvec,
+        dr,
+        r,
+        n,
+        de,
+    } = out;
+    let (tau_j, rvec, dr, r, n, de) = (
+        &mut tau_j[..len],
+        &mut rvec[..len],
+        &mut dr[..len],
+        &mut r[..len],
+        &mut n[..len],
+        &mut de[..len],
+    );
+    // Gather: the new centre vectors, both spins and both shear moduli.
+    let mut d = [[0.0f64; CHUNK]; 3];
+    let mut wi = [[0.0f64; CHUNK]; 3];
+    let mut wj = [[0.0f64; CHUNK]; 3];
+    let mut gi = [0.0f64; CHUNK];
+    let mut gj = [0.0f64; CHUNK];
+    for l in 0..len {
+        let (i, j) = (pi[l] as usize, pj[l] as usize);
+        let mut x = inp.pos[j] - inp.pos[i];
+        if img[l] != [0, 0, 0] {
+            x += inp.cell.image_offset(img[l]);
+        }
+        let (oi, oj) = (inp.omega[i], inp.omega[j]);
+        for c in 0..3 {
+            d[c][l] = x[c];
+            wi[c][l] = oi[c];
+            wj[c][l] = oj[c];
+        }
+        gi[l] = inp.consts[inp.material[i] as usize].g;
+        gj[l] = inp.consts[inp.material[j] as usize].g;
+    }
+    let dt = inp.dt;
+    for l in 0..len {
+        let rnew = DVec3::new(d[0][l], d[1][l], d[2][l]);
+        let om_i = DVec3::new(wi[0][l], wi[1][l], wi[2][l]);
+        let om_j = DVec3::new(wj[0][l], wj[1][l], wj[2][l]);
+        let rold = rvec[l];
+        let r_new = rnew.length();
+        // The length and normal of the last step (the same bits as computed
+        // from `rold`).
+        let (r_old, n_old) = (r[l], n[l]);
+        let n_new = rnew * (1.0 / r_new);
+        // F7: carry the stored shear with the pair's rotation (one rotation
+        // for both sides), then the mean twist about the new normal, then
+        // drop any normal residue.
+        let kx = n_old.cross(n_new);
+        let c = n_old.dot(n_new);
+        let kc = kx * (1.0 / (1.0 + c));
+        let phi = 0.5 * (om_i + om_j).dot(n_new) * dt;
+        let p2 = phi * phi;
+        let (cp, sp_) = (1.0 - 0.5 * p2, phi * (1.0 - p2 / 6.0));
+        let carry = |t: DVec3| -> DVec3 {
+            let a = c * t + kx.cross(t) + kc * kx.dot(t);
+            let b = cp * a + sp_ * n_new.cross(a);
+            b - b.dot(n_new) * n_new
+        };
+        let (a, b) = (carry(tau_i[l]), carry(tau_j[l]));
+        // F5/F6: slip of the contact point. The contact-point distances
+        // scale with the current length, so the rotation term is
+        // dt (q_i ω_i + q_j ω_j) × r_mid / r⁰.
+        let (q_i, q_j) = (qi[l], qj[l]);
+        let rmid = 0.5 * (rold + rnew);
+        let rot = (dt / (q_i + q_j)) * (q_i * om_i + q_j * om_j).cross(rmid);
+        let du = rnew - rold - rot;
+        let dl = du - du.dot(n_new) * n_new;
+        let sp = SideParams {
+            g_i: gi[l],
+            g_j: gj[l],
+            d_i: 0.0,
+            d_j: 0.0,
+            q_i,
+            q_j,
+            inv_den: inv_den[l],
+        };
+        // Sides left unequal (by a one-sided plastic correction, or by two
+        // moduli) are pulled together by the split; the energy that takes is
+        // booked as plastic.
+        let (ea, eb) = tangential_split(a, b, DVec3::ZERO, &sp);
+        let u = |q: f64, g: f64, t: DVec3| area[l] * q / (4.0 * g) * t.length_squared();
+        let lost = u(q_i, sp.g_i, a) + u(q_j, sp.g_j, b) - u(q_i, sp.g_i, ea) - u(q_j, sp.g_j, eb);
+        de[l] += if a != b { lost } else { 0.0 };
+        let (a, b) = tangential_split(a, b, dl, &sp);
+        tau_i[l] = a;
+        tau_j[l] = b;
+        rvec[l] = rnew;
+        dr[l] = r_new - r_old;
+        r[l] = r_new;
+        n[l] = n_new;
+    }
+}
+
+/// Inputs of the normal split (F11) for one chunk of pairs.
+pub struct NormalIn<'a> {
+    /// Mean-stress increment per element.
+    pub dm: &'a [f64],
+    /// Element materials.
+    pub material: &'a [u16],
+    /// Elastic constants per material.
+    pub consts: &'a [ElasticConstants],
+    /// First elements of the chunk's pairs.
+    pub i: &'a [u32],
+    /// Second elements.
+    pub j: &'a [u32],
+    /// q⁰_ij.
+    pub q_i: &'a [f64],
+    /// q⁰_ji.
+    pub q_j: &'a [f64],
+    /// Split denominators.
+    pub inv_den: &'a [f64],
+    /// Normal stress before the step, side i.
+    pub sigma_i: &'a [f64],
+    /// Normal stress before the step, side j.
+    pub sigma_j: &'a [f64],
+    /// Δr.
+    pub dr: &'a [f64],
+    /// With unequal sides possible (plasticity): each element's bond mean
+    /// stress and the pair areas, for the energy of pulling the sides
+    /// together.
+    pub equalize: Option<(&'a [f64], &'a [f64])>,
+}
+
+/// The normal split of every pair of a chunk as a bond: the common normal
+/// stress `sigma` after the step and, with [`NormalIn::equalize`], the
+/// elastic energy `lost` by pulling unequal sides together (0 for equal
+/// sides).
+pub fn normal_split(inp: &NormalIn, sigma: &mut [f64], lost: &mut [f64]) {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2() {
+        // SAFETY: the CPU has AVX2 (checked just above).
+        return unsafe { normal_split_avx2(inp, sigma, lost) };
+    }
+    normal_impl(inp, sigma, lost)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn normal_split_avx2(inp: &NormalIn, sigma: &mut [f64], lost: &mut [f64]) {
+    normal_impl(inp, sigma, lost)
+}
+
+#[inline(always)]
+fn normal_impl(inp: &NormalIn, sigma: &mut [f64], lost: &mut [f64]) {
+    let len = sigma.len();
+    assert!(len <= CHUNK);
+    let (pi, pj) = (&inp.i[..len], &inp.j[..len]);
+    let (qi, qj, inv_den) = (&inp.q_i[..len], &inp.q_j[..len], &inp.inv_den[..len]);
+    let (si, sj, dr) = (&inp.sigma_i[..len], &inp.sigma_j[..len], &inp.dr[..len]);
+    // Gather both elements' mean increments and constants.
+    let mut dmi = [0.0f64; CHUNK];
+    let mut dmj = [0.0f64; CHUNK];
+    let mut gi = [0.0f64; CHUNK];
+    let mut gj = [0.0f64; CHUNK];
+    let mut di = [0.0f64; CHUNK];
+    let mut dj = [0.0f64; CHUNK];
+    let mut mbi = [0.0f64; CHUNK];
+    let mut mbj = [0.0f64; CHUNK];
+    for l in 0..len {
+        let (i, j) = (pi[l] as usize, pj[l] as usize);
+        dmi[l] = inp.dm[i];
+        dmj[l] = inp.dm[j];
+        let (a, b) = (
+            &inp.consts[inp.material[i] as usize],
+            &inp.consts[inp.material[j] as usize],
+        );
+        gi[l] = a.g;
+        gj[l] = b.g;
+        di[l] = a.d;
+        dj[l] = b.d;
+        if let Some((bond_mean, _)) = inp.equalize {
+            mbi[l] = bond_mean[i];
+            mbj[l] = bond_mean[j];
+        }
+    }
+    for l in 0..len {
+        let sp = SideParams {
+            g_i: gi[l],
+            g_j: gj[l],
+            d_i: di[l],
+            d_j: dj[l],
+            q_i: qi[l],
+            q_j: qj[l],
+            inv_den: inv_den[l],
+        };
+        sigma[l] =
+            crate::law::elastic::normal_split(si[l], sj[l], dr[l], dmi[l], dmj[l], &sp).sigma;
+    }
+    if let Some((_, area)) = inp.equalize {
+        let (area, lost) = (&area[..len], &mut lost[..len]);
+        for l in 0..len {
+            let sp = SideParams {
+                g_i: gi[l],
+                g_j: gj[l],
+                d_i: di[l],
+                d_j: dj[l],
+                q_i: qi[l],
+                q_j: qj[l],
+                inv_den: inv_den[l],
+            };
+            let (s_i, s_j) = (si[l], sj[l]);
+            let eq = crate::law::elastic::normal_split(s_i, s_j, 0.0, 0.0, 0.0, &sp).sigma;
+            let u = |q: f64, g: f64, d: f64, s: f64, m: f64| {
+                area[l] * q / (4.0 * g) * (s * s - d * s * m)
+            };
+            let e = u(sp.q_i, sp.g_i, sp.d_i, s_i, mbi[l]) + u(sp.q_j, sp.g_j, sp.d_j, s_j, mbj[l])
+                - u(sp.q_i, sp.g_i, sp.d_i, eq, mbi[l])
+                - u(sp.q_j, sp.g_j, sp.d_j, eq, mbj[l]);
+            lost[l] = if s_i != s_j { e } else { 0.0 };
+        }
+    }
+}
+
+/// The tractions σ n + τ of both sides of a chunk of pairs.
+pub fn tractions(
+    n: &[DVec3],
+    sigma: (&[f64], &[f64]),
+    tau: (&[DVec3], &[DVec3]),
+    out: (&mut [DVec3], &mut [DVec3]),
+) {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2() {
+        // SAFETY: the CPU has AVX2 (checked just above).
+        return unsafe { tractions_avx2(n, sigma, tau, out) };
+    }
+    tractions_impl(n, sigma, tau, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn tractions_avx2(
+    n: &[DVec3],
+    sigma: (&[f64], &[f64]),
+    tau: (&[DVec3], &[DVec3]),
+    out: (&mut [DVec3], &mut [DVec3]),
+) {
+    tractions_impl(n, sigma, tau, out)
+}
+
+#[inline(always)]
+fn tractions_impl(
+    n: &[DVec3],
+    (si, sj): (&[f64], &[f64]),
+    (taui, tauj): (&[DVec3], &[DVec3]),
+    (ti, tj): (&mut [DVec3], &mut [DVec3]),
+) {
+    let len = ti.len();
+    let (n, si, sj, taui, tauj, tj) = (
+        &n[..len],
+        &si[..len],
+        &sj[..len],
+        &taui[..len],
+        &tauj[..len],
+        &mut tj[..len],
+    );
+    for l in 0..len {
+        ti[l] = si[l] * n[l] + taui[l];
+        tj[l] = sj[l] * n[l] + tauj[l];
+    }
+}
+
+/// The Drucker–Prager equivalent stress (F24) and the mean stress of the
+/// pair tensor (F25) of every pair of a chunk, with `psi` = σ_c/σ_t of
+/// each pair's material.
+pub fn pair_equivalent_stress(
+    stress: &[Sym],
+    (i, j): (&[u32], &[u32]),
+    (q_i, q_j): (&[f64], &[f64]),
+    psi: &[f64],
+    (seq, mean): (&mut [f64], &mut [f64]),
+) {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2() {
+        // SAFETY: the CPU has AVX2 (checked just above).
+        return unsafe { equivalent_avx2(stress, (i, j), (q_i, q_j), psi, (seq, mean)) };
+    }
+    equivalent_impl(stress, (i, j), (q_i, q_j), psi, (seq, mean))
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn equivalent_avx2(
+    stress: &[Sym],
+    ij: (&[u32], &[u32]),
+    q: (&[f64], &[f64]),
+    psi: &[f64],
+    out: (&mut [f64], &mut [f64]),
+) {
+    equivalent_impl(stress, ij, q, psi, out)
+}
+
+#[inline(always)]
+fn equivalent_impl(
+    stress: &[Sym],
+    (pi, pj): (&[u32], &[u32]),
+    (qi, qj): (&[f64], &[f64]),
+    psi: &[f64],
+    (seq, mean): (&mut [f64], &mut [f64]),
+) {
+    let len = seq.len();
+    assert!(len <= CHUNK);
+    let (pi, pj, qi, qj, psi, mean) = (
+        &pi[..len],
+        &pj[..len],
+        &qi[..len],
+        &qj[..len],
+        &psi[..len],
+        &mut mean[..len],
+    );
+    let mut si = [[0.0f64; CHUNK]; 6];
+    let mut sj = [[0.0f64; CHUNK]; 6];
+    for l in 0..len {
+        let (a, b) = (stress[pi[l] as usize].0, stress[pj[l] as usize].0);
+        for c in 0..6 {
+            si[c][l] = a[c];
+            sj[c][l] = b[c];
+        }
+    }
+    for l in 0..len {
+        let a = Sym(std::array::from_fn(|c| si[c][l]));
+        let b = Sym(std::array::from_fn(|c| sj[c][l]));
+        let tp = crate::fracture::drucker_prager::pair_tensor(&a, &b, qi[l], qj[l]);
+        let p = psi[l];
+        seq[l] = 0.5 * (p + 1.0) * tp.von_mises() + 1.5 * (p - 1.0) * tp.mean();
+        mean[l] = tp.mean();
+    }
+}

@@ -1,0 +1,125 @@
+//! The vectorized kernels of the step give the same bits in their AVX2 and
+//! baseline versions, on any number of threads, with every part of the law
+//! acting: two materials, plasticity, fracture with scatter, incubation,
+//! breaking pairs and contacts. (One test in its own binary: it switches
+//! the kernels' version for the whole process.)
+
+mod common;
+use common::*;
+use glam::DVec3;
+use mca_core::fracture::DruckerPrager;
+use mca_core::kinetics::{Kinetics, TimeLaw};
+use mca_core::plasticity::{Hardening, Nikolaevsky};
+use mca_core::state::PairState;
+use mca_core::{Lattice, Simulation};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// The state after 300 steps, and the most pairs breaking at once.
+fn run(threads: usize, baseline: bool) -> (Simulation, usize) {
+    mca_core::kernels::force_baseline(baseline);
+    if baseline {
+        assert_eq!(mca_core::kernels::simd_level(), "baseline");
+    }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
+    pool.install(|| {
+        let spec = specimen(
+            Lattice::Fcc,
+            0.05,
+            DVec3::new(16.0 * D, 10.0 * D, 10.0 * D),
+            [false; 3],
+        );
+        let mut soft = material(0.25);
+        soft.plasticity = Some(Nikolaevsky {
+            yield_stress: 15e6,
+            alpha: 0.2,
+            dilatancy: 0.1,
+            hardening: Hardening::Linear { modulus: 0.0 },
+        });
+        soft.fracture = Some(DruckerPrager {
+            compressive_strength: 40e6,
+            tensile_strength: 4e6,
+            weibull_modulus: Some(6.0),
+            seed: 3,
+        });
+        soft.friction = 0.4;
+        soft.kinetics = Some(Kinetics {
+            relaxation_time: TimeLaw::Constant(0.3e-6),
+            incubation_time: TimeLaw::Constant(0.5e-6),
+            breaking_time: TimeLaw::Constant(0.2e-6),
+        });
+        let mut stiff = soft.clone();
+        stiff.name = "stiff".into();
+        stiff.youngs_modulus = 70e9;
+        let n = spec.positions.len();
+        let which = (0..n)
+            .map(|k| u16::from(spec.positions[k].x > 8.0 * D))
+            .collect();
+        let mut s = Simulation::new(&spec, vec![soft, stiff], which, 0.15).unwrap();
+        s.contact_detection = true;
+        s.refresh();
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for v in s.elements.vel.iter_mut() {
+            *v = DVec3::new(
+                rng.gen_range(-4.0..4.0),
+                rng.gen_range(-4.0..4.0),
+                rng.gen_range(-4.0..4.0),
+            );
+        }
+        let mut breaking = 0;
+        for _ in 0..300 {
+            s.step();
+            let now = s
+                .pairs
+                .state
+                .iter()
+                .filter(|&&st| st == PairState::Breaking);
+            breaking = breaking.max(now.count());
+        }
+        (s, breaking)
+    })
+}
+
+fn bits(s: &Simulation) -> Vec<u64> {
+    let (e, p) = (&s.elements, &s.pairs);
+    let v3 = |v: &DVec3| [v.x, v.y, v.z];
+    e.pos
+        .iter()
+        .chain(&e.vel)
+        .chain(&e.omega)
+        .flat_map(v3)
+        .chain(e.stress.iter().flat_map(|t| t.0))
+        .chain(e.plastic_strain.iter().copied())
+        .chain(e.overstress.iter().copied())
+        .chain(p.sigma_i.iter().copied())
+        .chain(p.sigma_j.iter().copied())
+        .chain(p.tau_i.iter().chain(&p.tau_j).flat_map(v3))
+        .chain(p.window.iter().flat_map(|w| w.slots).map(f64::from))
+        .chain(p.chi_prev.iter().map(|&c| f64::from(c)))
+        .chain([
+            s.energy.plastic,
+            s.energy.fracture,
+            s.energy.friction,
+            s.elastic_energy(),
+        ])
+        .map(f64::to_bits)
+        .collect()
+}
+
+#[test]
+fn avx2_and_baseline_kernels_give_the_same_bits_on_any_thread_count() {
+    let (a, breaking) = run(1, false);
+    let (b, _) = run(2, true);
+    mca_core::kernels::force_baseline(false);
+    // Every branch of the law acted.
+    assert!(a.elements.plastic_strain.iter().any(|&ep| ep > 0.0));
+    assert!(a.broken_pairs > 50, "{} bonds broke", a.broken_pairs);
+    assert!(breaking > 0 && a.pairs.state.contains(&PairState::Contact));
+    assert!(a.energy.friction > 0.0 && a.energy.plastic > 0.0);
+    assert_eq!(a.pairs.len(), b.pairs.len());
+    assert_eq!(a.events, b.events);
+    assert_eq!(bits(&a), bits(&b));
+}
