@@ -11,9 +11,10 @@ use std::process::ExitCode;
 
 mod table_law;
 
-/// Element-steps per second per thread of the elastic law on this project's
-/// reference machine (BENCHMARKS.md); used for cost estimates only.
-const THROUGHPUT_PER_THREAD: f64 = 1.3e6;
+/// The element-steps `mca check` times of a scenario to measure its
+/// throughput on this machine (about a second); at least 2 steps and at
+/// most 50 follow a first one that sets up the step's workspace.
+const PROBE_ELEMENT_STEPS: f64 = 2e6;
 
 #[derive(Parser)]
 #[command(
@@ -862,12 +863,6 @@ fn check(
         format_quantity(built.length / built.p_wave_speed, Dim::Time),
         built.length / built.p_wave_speed / sim.dt
     );
-    println!(
-        "estimated cost: {:.3e} element-steps, about {} on {} threads",
-        element_steps,
-        format_quantity(element_steps / (THROUGHPUT_PER_THREAD * threads), Dim::Time),
-        threads
-    );
     let gib = 1024.0 * 1024.0 * 1024.0;
     println!(
         "estimated memory: {:.2} GiB{}",
@@ -945,6 +940,23 @@ fn check(
             }
         }
     }
+    // The cost: a few steps of this very scenario, timed on this machine.
+    let mut probe = built.plan.sim;
+    let steps = (PROBE_ELEMENT_STEPS / n).clamp(2.0, 50.0) as usize;
+    probe.step();
+    let start = std::time::Instant::now();
+    for _ in 0..steps {
+        probe.step();
+    }
+    let rate = (steps as f64 * n) / start.elapsed().as_secs_f64().max(1e-9);
+    println!(
+        "estimated cost: {:.3e} element-steps, about {} on {} threads ({:.2e} element-steps/s, measured over {} steps of this scenario)",
+        element_steps,
+        format_quantity(element_steps / rate, Dim::Time),
+        threads,
+        rate,
+        steps
+    );
     println!("ok");
     Ok(())
 }

@@ -484,14 +484,18 @@ fn timings_account_for_the_loops_wall_time_by_stage() {
         names,
         [
             "kick+drift",
+            "contact search",
             "pair kinematics",
             "volumetric predictor",
-            "normal split",
+            "normal predictor",
+            "mean corrector",
+            "normal corrector",
             "element gather",
+            "plasticity",
+            "fracture",
             "loading",
-            "plasticity+fracture",
             "writing outputs",
-            "rest (measurements)"
+            "rest (measurements)",
         ]
     );
     // The rows add up to the loop's wall time (printed to the millisecond),
@@ -501,7 +505,11 @@ fn timings_account_for_the_loops_wall_time_by_stage() {
         (total - wall).abs() < 0.01 + 0.001 * wall,
         "{total} vs {wall}: {err}"
     );
-    assert!(rows[6].1 > 0.0 && rows[1].1 > 0.0, "{err}");
+    let time = |name: &str| rows.iter().find(|r| r.0 == name).unwrap().1;
+    assert!(
+        time("fracture") > 0.0 && time("pair kinematics") > 0.0,
+        "{err}"
+    );
 }
 
 #[test]

@@ -71,6 +71,24 @@ fn main() {
         sim.contact_detection = true;
         sim.refresh();
     }
+    let memory = |when: &str| {
+        let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+        let kib = |key: &str| -> f64 {
+            status
+                .lines()
+                .find(|l| l.starts_with(key))
+                .and_then(|l| l.split_whitespace().nth(1)?.parse().ok())
+                .unwrap_or(f64::NAN)
+        };
+        println!(
+            "{when}: resident {:.0} B/element, peak {:.0} B/element",
+            kib("VmRSS:") * 1024.0 / n as f64,
+            kib("VmHWM:") * 1024.0 / n as f64
+        );
+    };
+    drop(spec);
+    sim.step();
+    memory("after set-up and one step");
     let t0 = std::time::Instant::now();
     for _ in 0..steps {
         sim.step();

@@ -458,6 +458,11 @@ impl Simulation {
         &self.ws.timers
     }
 
+    /// Set the stage timers back to zero.
+    pub fn reset_timers(&mut self) {
+        self.ws.timers = Default::default();
+    }
+
     /// A cheap health check of the state: the first element (in index
     /// order, so the same for any thread count) with a non-finite position,
     /// velocity or stress, or a velocity above half the fastest P-wave speed,

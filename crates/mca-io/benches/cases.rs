@@ -1,0 +1,122 @@
+//! Element-steps per second of the four stored benchmark scenarios
+//! (`benches/scenarios/`): (a) the elastic law, (b) plasticity and fracture,
+//! (c) the full kinetic law, (d) a fragmenting specimen with many contacts;
+//! each as an fcc box of about 10⁴, 10⁵ and 10⁶ elements, on 1 and 2
+//! threads. One step per iteration. After each case the time of each stage
+//! of the step is printed per element-step.
+//!
+//! `cargo bench -p mca-io --bench cases`; `MCA_BENCH_SIZES=1e4,1e5` picks
+//! the sizes and `MCA_BENCH_CASES=elastic,kinetic` the cases.
+
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use glam::DVec3;
+use mca_core::state::PairState;
+use mca_core::Simulation;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::path::Path;
+
+/// Case, scenario file, amplitude of the random velocity field [m/s],
+/// steps run before timing (so that a fragmenting specimen has fragmented).
+const CASES: [(&str, &str, f64, usize); 4] = [
+    ("elastic", "elastic.toml", 0.5, 0),
+    ("plastic-fracture", "plastic-fracture.toml", 0.5, 0),
+    ("kinetic", "kinetic.toml", 0.5, 0),
+    ("fragmenting", "fragmenting.toml", 2.0, 40),
+];
+
+fn list(var: &str, default: &str) -> Vec<String> {
+    std::env::var(var)
+        .unwrap_or_else(|_| default.into())
+        .split(',')
+        .map(|s| s.trim().to_string())
+        .filter(|s| !s.is_empty())
+        .collect()
+}
+
+/// The scenario of a case at about `n` elements, with the velocity field.
+fn build(file: &str, n: f64, amplitude: f64, warm: usize) -> Simulation {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("benches/scenarios")
+        .join(file);
+    // An fcc box holds √2 elements per d³.
+    let across = (n / 2f64.sqrt()).cbrt().round();
+    let options = mca_io::build::Options {
+        resolution: Some(across),
+        allow_large_memory: true,
+        ..Default::default()
+    };
+    let mut sim = mca_io::build::build_file_with(&path, options)
+        .unwrap_or_else(|e| panic!("{e}"))
+        .plan
+        .sim;
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    for v in sim.elements.vel.iter_mut() {
+        *v = amplitude
+            * DVec3::new(
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+            );
+    }
+    for _ in 0..warm.max(1) {
+        sim.step();
+    }
+    sim.reset_timers();
+    sim
+}
+
+fn cases(c: &mut Criterion) {
+    let sizes: Vec<f64> = list("MCA_BENCH_SIZES", "1e4,1e5,1e6")
+        .iter()
+        .map(|s| s.parse().expect("MCA_BENCH_SIZES: numbers such as 1e5"))
+        .collect();
+    let wanted = list(
+        "MCA_BENCH_CASES",
+        "elastic,plastic-fracture,kinetic,fragmenting",
+    );
+    for (name, file, amplitude, warm) in CASES {
+        if !wanted.iter().any(|w| w == name) {
+            continue;
+        }
+        for &n in &sizes {
+            let start = build(file, n, amplitude, warm);
+            let elements = start.elements.len();
+            let mut group = c.benchmark_group(format!("{name}_{n:.0e}"));
+            group.sample_size(10);
+            group.throughput(Throughput::Elements(elements as u64));
+            for threads in [1usize, 2] {
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .unwrap();
+                // Both thread counts start from the same state.
+                let mut sim = start.clone();
+                let steps0 = sim.steps;
+                group.bench_function(format!("threads_{threads}"), |b| {
+                    b.iter(|| pool.install(|| sim.step()))
+                });
+                let steps = (sim.steps - steps0).max(1) as f64;
+                let per =
+                    |d: std::time::Duration| d.as_secs_f64() / (steps * elements as f64) * 1e9;
+                let stages: Vec<String> = mca_core::step::STAGE_NAMES
+                    .iter()
+                    .zip(sim.timers().total)
+                    .filter(|(_, d)| per(*d) >= 0.5)
+                    .map(|(s, d)| format!("{s} {:.0}", per(d)))
+                    .collect();
+                let count = |st: PairState| sim.pairs.state.iter().filter(|s| **s == st).count();
+                eprintln!(
+                    "{name} {elements} elements, {} pairs ({} contacts), {threads} threads, ns per element-step: {}",
+                    sim.pairs.len(),
+                    count(PairState::Contact),
+                    stages.join(", ")
+                );
+            }
+            group.finish();
+        }
+    }
+}
+
+criterion_group!(benches, cases);
+criterion_main!(benches);
