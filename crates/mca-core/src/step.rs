@@ -276,11 +276,11 @@ impl Simulation {
         self.ws.timers.add(stage::MEAN, &mut clock);
         self.normal_corrector();
         self.ws.timers.add(stage::CORRECTOR, &mut clock);
-        self.gather_stress_force(true);
+        self.gather_stress_force(true, None);
         self.ws.timers.add(stage::GATHER, &mut clock);
         // Without a yielding element the gather would give the same bits.
         if self.ws.has_plasticity && self.plastic_return() {
-            self.gather_stress_force(false);
+            self.gather_stress_force(false, None);
         }
         self.ws.timers.add(stage::PLASTICITY, &mut clock);
         if self.ws.has_fracture {
@@ -294,7 +294,22 @@ impl Simulation {
                 Vec::new()
             };
             if !found.is_empty() || !ending.is_empty() {
-                let before = self.elastic_energy();
+                // Only the two elements of a changed pair gather anything
+                // new, and only their pairs' energies change.
+                let mut touched: Vec<usize> = ending
+                    .iter()
+                    .copied()
+                    .chain(found.iter().map(|f| f.0))
+                    .flat_map(|k| [self.pairs.i[k] as usize, self.pairs.j[k] as usize])
+                    .collect();
+                touched.sort_unstable();
+                touched.dedup();
+                let near = self.pairs_of(&touched);
+                let consts = self.constants();
+                let energy = |s: &Simulation| -> f64 {
+                    near.iter().map(|&k| s.pair_energy(k, &consts)).sum()
+                };
+                let before = energy(self);
                 for k in ending {
                     self.make_contact(k);
                     self.breaking -= 1;
@@ -304,8 +319,8 @@ impl Simulation {
                     .filter(|f| self.breaking_time(f.0) > 0.0)
                     .count() as u64;
                 self.break_pairs(found);
-                self.gather_stress_force(false);
-                self.energy.fracture += before - self.elastic_energy();
+                self.gather_stress_force(false, Some(&touched));
+                self.energy.fracture += before - energy(self);
             }
         }
         self.ws.timers.add(stage::FRACTURE, &mut clock);
@@ -847,7 +862,9 @@ impl Simulation {
     }
 
     /// Stage 8: Love stresses, forces and torques; σ_zz in plane strain.
-    fn gather_stress_force(&mut self, elastic_zz: bool) {
+    /// With `only`, just those elements (the others' pairs did not change,
+    /// so their gather would give the same bits).
+    fn gather_stress_force(&mut self, elastic_zz: bool, only: Option<&[usize]>) {
         let plane = self.dimension == Dimension::PlaneStrain;
         let p = &self.pairs;
         let ws = &self.ws;
@@ -864,59 +881,73 @@ impl Simulation {
         let e = &mut self.elements;
         let (vol, mat) = (&e.volume, &e.material);
         let state = &p.state;
-        (
-            e.stress.par_iter_mut(),
-            e.force.par_iter_mut(),
-            e.torque.par_iter_mut(),
-            e.bond_trace.par_iter_mut(),
-        )
-            .into_par_iter()
-            .with_min_len(MIN_LEN)
-            .enumerate()
-            .for_each(|(k, (st, f, m, bt))| {
-                let mut bonded_trace = 0.0;
-                let mut love = Sym::ZERO;
-                let mut force = DVec3::ZERO;
-                let mut torque = DVec3::ZERO;
-                for &c in &inc[start[k] as usize..start[k + 1] as usize] {
-                    let q = (c >> 1) as usize;
-                    let side_j = c & 1 == 1;
-                    let (w, ts) = if side_j {
-                        (w_j[q], t_j[q])
-                    } else {
-                        (w_i[q], t_i[q])
-                    };
-                    let s = p.area[q];
-                    let nn = n[q];
-                    // Current contact-point distance times area: w r.
-                    let qcs = w * r[q];
-                    // Force on i is S (σ̄ n + τ̄); on j its opposite.
-                    let fp = (0.5 * s) * (t_i[q] + t_j[q]);
-                    force += if side_j { -fp } else { fp };
-                    torque += (qcs / s) * nn.cross(fp);
-                    love = love.add(&Sym::sym_outer(nn, ts).scale(qcs));
-                    if state[q] == PairState::Bonded {
-                        bonded_trace += qcs * nn.dot(ts);
-                    }
+        let one = |k: usize, st: &mut Sym, f: &mut DVec3, m: &mut DVec3, bt: &mut f64| {
+            let mut bonded_trace = 0.0;
+            let mut love = Sym::ZERO;
+            let mut force = DVec3::ZERO;
+            let mut torque = DVec3::ZERO;
+            for &c in &inc[start[k] as usize..start[k + 1] as usize] {
+                let q = (c >> 1) as usize;
+                let side_j = c & 1 == 1;
+                let (w, ts) = if side_j {
+                    (w_j[q], t_j[q])
+                } else {
+                    (w_i[q], t_i[q])
+                };
+                let s = p.area[q];
+                let nn = n[q];
+                // Current contact-point distance times area: w r.
+                let qcs = w * r[q];
+                // Force on i is S (σ̄ n + τ̄); on j its opposite.
+                let fp = (0.5 * s) * (t_i[q] + t_j[q]);
+                force += if side_j { -fp } else { fp };
+                torque += (qcs / s) * nn.cross(fp);
+                love = love.add(&Sym::sym_outer(nn, ts).scale(qcs));
+                if state[q] == PairState::Bonded {
+                    bonded_trace += qcs * nn.dot(ts);
                 }
-                let mut sig = love.scale(1.0 / vol[k]);
-                if plane {
-                    let nu = if elastic_zz {
-                        consts[mat[k] as usize].nu
-                    } else {
-                        0.0
-                    };
-                    let tr_old = st.0[0] + st.0[1];
-                    sig.0[2] = st.0[2] + nu * (sig.0[0] + sig.0[1] - tr_old);
-                    force.z = 0.0;
-                    torque.x = 0.0;
-                    torque.y = 0.0;
+            }
+            let mut sig = love.scale(1.0 / vol[k]);
+            if plane {
+                let nu = if elastic_zz {
+                    consts[mat[k] as usize].nu
+                } else {
+                    0.0
+                };
+                let tr_old = st.0[0] + st.0[1];
+                sig.0[2] = st.0[2] + nu * (sig.0[0] + sig.0[1] - tr_old);
+                force.z = 0.0;
+                torque.x = 0.0;
+                torque.y = 0.0;
+            }
+            *st = sig;
+            *bt = bonded_trace / vol[k];
+            *f = force;
+            *m = torque;
+        };
+        match only {
+            None => (
+                e.stress.par_iter_mut(),
+                e.force.par_iter_mut(),
+                e.torque.par_iter_mut(),
+                e.bond_trace.par_iter_mut(),
+            )
+                .into_par_iter()
+                .with_min_len(MIN_LEN)
+                .enumerate()
+                .for_each(|(k, (st, f, m, bt))| one(k, st, f, m, bt)),
+            Some(ks) => {
+                for &k in ks {
+                    one(
+                        k,
+                        &mut e.stress[k],
+                        &mut e.force[k],
+                        &mut e.torque[k],
+                        &mut e.bond_trace[k],
+                    );
                 }
-                *st = sig;
-                *bt = bonded_trace / vol[k];
-                *f = force;
-                *m = torque;
-            });
+            }
+        }
     }
 
     /// Plastic return of every yielding element (F22) and its correction
@@ -1261,11 +1292,26 @@ impl Simulation {
     /// Breaking pairs whose breaking time has run out become contacts.
     fn end_breaking(&mut self) -> Vec<usize> {
         let t = self.time + self.dt;
-        (0..self.pairs.len())
+        let p = &self.pairs;
+        (0..p.len())
+            .into_par_iter()
+            .with_min_len(MIN_LEN)
             .filter(|&k| {
-                self.pairs.state[k] == PairState::Breaking
-                    && t >= self.pairs.break_t0[k] + self.breaking_time(k)
+                p.state[k] == PairState::Breaking && t >= p.break_t0[k] + self.breaking_time(k)
             })
             .collect()
+    }
+
+    /// The pairs of the elements `elements`, in increasing order, each once.
+    fn pairs_of(&self, elements: &[usize]) -> Vec<usize> {
+        let (start, inc) = (&self.ws.inc_start, &self.ws.inc);
+        let mut out: Vec<usize> = elements
+            .iter()
+            .flat_map(|&k| inc[start[k] as usize..start[k + 1] as usize].iter())
+            .map(|&c| (c >> 1) as usize)
+            .collect();
+        out.sort_unstable();
+        out.dedup();
+        out
     }
 }
