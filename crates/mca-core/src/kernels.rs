@@ -306,31 +306,24 @@ fn normal_impl(inp: &NormalIn, sigma: &mut [f64], lost: &mut [f64]) {
             mbj[l] = bond_mean[j];
         }
     }
+    let side = |l: usize| SideParams {
+        g_i: gi[l],
+        g_j: gj[l],
+        d_i: di[l],
+        d_j: dj[l],
+        q_i: qi[l],
+        q_j: qj[l],
+        inv_den: inv_den[l],
+    };
     for l in 0..len {
-        let sp = SideParams {
-            g_i: gi[l],
-            g_j: gj[l],
-            d_i: di[l],
-            d_j: dj[l],
-            q_i: qi[l],
-            q_j: qj[l],
-            inv_den: inv_den[l],
-        };
+        let sp = side(l);
         sigma[l] =
             crate::law::elastic::normal_split(si[l], sj[l], dr[l], dmi[l], dmj[l], &sp).sigma;
     }
     if let Some((_, area)) = inp.equalize {
         let (area, lost) = (&area[..len], &mut lost[..len]);
         for l in 0..len {
-            let sp = SideParams {
-                g_i: gi[l],
-                g_j: gj[l],
-                d_i: di[l],
-                d_j: dj[l],
-                q_i: qi[l],
-                q_j: qj[l],
-                inv_den: inv_den[l],
-            };
+            let sp = side(l);
             let (s_i, s_j) = (si[l], sj[l]);
             let eq = crate::law::elastic::normal_split(s_i, s_j, 0.0, 0.0, 0.0, &sp).sigma;
             let u = |q: f64, g: f64, d: f64, s: f64, m: f64| {
