@@ -741,27 +741,19 @@ fn calibrate(
         .map_err(|e| failed(format!("cannot write to {}: {e}", dir.display())))?;
     if !data.dif.is_empty() {
         use mca_io::plot::{log_x_plot, Series};
-        let (lo, hi) = data.dif.iter().fold((f64::INFINITY, 0.0f64), |(a, b), p| {
-            (a.min(p.strain_rate), b.max(p.strain_rate))
-        });
+        let (lo, hi) = rate_span(&data);
         let (lo, hi) = (lo / 10.0, hi * 10.0);
         let mut series = Vec::new();
         for (mode, s, color) in [
             (Mode::Tension, data.tensile_strength, [200, 40, 40]),
             (Mode::Compression, data.compressive_strength, [40, 80, 200]),
         ] {
-            let pts: Vec<(f64, f64)> = data
-                .dif
-                .iter()
-                .filter(|p| p.mode == mode)
-                .map(|p| (p.strain_rate, p.dif))
-                .collect();
+            let pts = dif_points(&data, mode);
             if pts.is_empty() {
                 continue;
             }
-            let curve = (0..=200)
-                .map(|k| {
-                    let r = lo * (hi / lo).powf(k as f64 / 200.0);
+            let curve = log_rates(lo, hi)
+                .map(|r| {
                     (
                         r,
                         mca_lab::calibrate::model_dif(m.youngs_modulus, s, r, c.incubation_time),
@@ -790,6 +782,31 @@ fn calibrate(
         dir.join("material.toml").display()
     );
     Ok(())
+}
+
+/// The lowest and highest strain rates of the data's DIF points [1/s].
+pub(crate) fn rate_span(data: &mca_lab::calibrate::Data) -> (f64, f64) {
+    data.dif.iter().fold((f64::INFINITY, 0.0f64), |(a, b), p| {
+        (a.min(p.strain_rate), b.max(p.strain_rate))
+    })
+}
+
+/// The data's DIF points of one mode, as (strain rate, DIF).
+pub(crate) fn dif_points(
+    data: &mca_lab::calibrate::Data,
+    mode: mca_lab::calibrate::Mode,
+) -> Vec<(f64, f64)> {
+    data.dif
+        .iter()
+        .filter(|p| p.mode == mode)
+        .map(|p| (p.strain_rate, p.dif))
+        .collect()
+}
+
+/// 201 strain rates from `lo` to `hi`, evenly spaced on a log axis: the
+/// model curves of the calibration plots.
+pub(crate) fn log_rates(lo: f64, hi: f64) -> impl Iterator<Item = f64> {
+    (0..=200).map(move |k| lo * (hi / lo).powf(k as f64 / 200.0))
 }
 
 pub(crate) fn mode_name(m: mca_lab::calibrate::Mode) -> &'static str {
@@ -1461,7 +1478,8 @@ fn sweep_entry(mut entry: serde_json::Value, r: &RateRun, keys: &[&str]) -> serd
 /// The files every sweep writes: dif.csv, sweep.json, dif.png (the DIF
 /// points as a line, each marked plain or, if `flagged`, with `flag`), and
 /// stress_strain.png (one curve per run, labelled by its swept value);
-/// then the failed runs as the error.
+/// then the table of `rows` under `header` on the terminal, and the failed
+/// runs as the error.
 struct SweepFiles<'a> {
     csv: String,
     summary: serde_json::Value,
@@ -1472,6 +1490,8 @@ struct SweepFiles<'a> {
     dif_x: &'a str,
     curve_x: &'a str,
     swept: Swept,
+    header: &'a str,
+    rows: Vec<String>,
 }
 
 fn write_sweep_files(dir: &Path, runs: &[RateRun], f: SweepFiles) -> Result<(), Fail> {
@@ -1542,7 +1562,15 @@ fn write_sweep_files(dir: &Path, runs: &[RateRun], f: SweepFiles) -> Result<(), 
         )
         .map_err(|e| io("stress_strain.png", e))?;
     }
-    Ok(())
+    println!("{}", f.header);
+    for row in f.rows {
+        println!("{row}");
+    }
+    println!(
+        "dif.csv, dif.png and stress_strain.png written to {}",
+        dir.display()
+    );
+    sweep_failures(runs, f.swept)
 }
 
 /// The error of a sweep whose runs failed, one line per run.
@@ -1660,17 +1688,10 @@ fn write_velocity_sweep(
             dif_x: "strain rate before the peak [1/s]",
             curve_x: "strain (three-wave)",
             swept: Swept::Velocities,
+            header: "velocity [m/s]  strain rate [1/s]  peak [Pa]  DIF  equilibrium",
+            rows,
         },
-    )?;
-    println!("velocity [m/s]  strain rate [1/s]  peak [Pa]  DIF  equilibrium");
-    for row in rows {
-        println!("{row}");
-    }
-    println!(
-        "dif.csv, dif.png and stress_strain.png written to {}",
-        dir.display()
-    );
-    sweep_failures(runs, Swept::Velocities)
+    )
 }
 
 fn write_sweep(
@@ -1760,15 +1781,8 @@ fn write_sweep(
             dif_x: "strain rate [1/s]",
             curve_x: if shear { "shear strain" } else { "strain" },
             swept: Swept::Rates,
+            header: "rate [1/s]  peak [Pa]  DIF  strain at peak",
+            rows,
         },
-    )?;
-    println!("rate [1/s]  peak [Pa]  DIF  strain at peak");
-    for row in rows {
-        println!("{row}");
-    }
-    println!(
-        "dif.csv, dif.png and stress_strain.png written to {}",
-        dir.display()
-    );
-    sweep_failures(runs, Swept::Rates)
+    )
 }

@@ -1,6 +1,6 @@
 //! `mca calibrate --time-law table` and `mca compare`.
 
-use crate::{bad_input, failed, mode_name, Fail};
+use crate::{bad_input, dif_points, failed, log_rates, mode_name, rate_span, Fail};
 use mca_io::units::{format_quantity, Dim};
 use std::path::Path;
 
@@ -108,9 +108,7 @@ pub(crate) fn calibrate_table(
         100.0 * worst
     ));
     // (b) Both modes over the range of the data.
-    let (lo, hi) = data.dif.iter().fold((f64::INFINITY, 0.0f64), |(a, b), p| {
-        (a.min(p.strain_rate), b.max(p.strain_rate))
-    });
+    let (lo, hi) = rate_span(data);
     let (lo, hi) = (lo / 10.0, hi);
     let other = if c.mode == Mode::Tension {
         Mode::Compression
@@ -209,11 +207,8 @@ pub(crate) fn calibrate_table(
     ] {
         let s = data.strength(mode);
         let curve = |law: &TimeLaw| -> Vec<(f64, f64)> {
-            (0..=200)
-                .map(|k| {
-                    let r = lo * (hi / lo).powf(k as f64 / 200.0);
-                    (r, dif_linear(law, time_to_strength(e, s, r)))
-                })
+            log_rates(lo, hi)
+                .map(|r| (r, dif_linear(law, time_to_strength(e, s, r))))
                 .collect()
         };
         let tag = if mode == c.mode { "" } else { " (predicted)" };
@@ -229,12 +224,7 @@ pub(crate) fn calibrate_table(
             markers: false,
             label: format!("constant time, {}", mode_name(mode)),
         });
-        let pts: Vec<(f64, f64)> = data
-            .dif
-            .iter()
-            .filter(|p| p.mode == mode)
-            .map(|p| (p.strain_rate, p.dif))
-            .collect();
+        let pts = dif_points(data, mode);
         if !pts.is_empty() {
             series.push(Series {
                 points: pts,

@@ -15,6 +15,13 @@ fn mca(args: &[&str]) -> Output {
         .expect("mca runs")
 }
 
+/// Run `mca` and require that it succeeded (its stderr is the message).
+fn mca_ok(args: &[&str]) -> Output {
+    let o = mca(args);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    o
+}
+
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
@@ -91,8 +98,7 @@ fn check_reports_every_problem_at_once() {
 
 #[test]
 fn check_prints_derived_quantities() {
-    let o = mca(&["check", "examples/elastic-compression.toml"]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let o = mca_ok(&["check", "examples/elastic-compression.toml"]);
     let s = String::from_utf8_lossy(&o.stdout);
     for key in [
         "elements: ",
@@ -126,14 +132,13 @@ fn an_existing_output_directory_is_not_overwritten_without_force() {
     );
     assert_eq!(std::fs::read_dir(&out).unwrap().count(), 1);
     // With --force the run goes ahead and the user's other file stays.
-    let o = mca(&[
+    mca_ok(&[
         "run",
         "examples/elastic-wave.toml",
         "--out",
         out.to_str().unwrap(),
         "--force",
     ]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     assert_eq!(
         std::fs::read_to_string(out.join("notes.txt")).unwrap(),
         "mine"
@@ -150,7 +155,7 @@ fn elastic_wave_example_measures_the_p_wave_speed_and_threads_agree() {
     let one = tmp.path().join("one");
     let two = tmp.path().join("two");
     for (dir, t) in [(&one, "1"), (&two, "2")] {
-        let o = mca(&[
+        mca_ok(&[
             "run",
             "examples/elastic-wave.toml",
             "--out",
@@ -158,7 +163,6 @@ fn elastic_wave_example_measures_the_p_wave_speed_and_threads_agree() {
             "--threads",
             t,
         ]);
-        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     }
     let h1 = std::fs::read(one.join("history.csv")).unwrap();
     let h2 = std::fs::read(two.join("history.csv")).unwrap();
@@ -209,13 +213,12 @@ fn elastic_wave_example_measures_the_p_wave_speed_and_threads_agree() {
 fn elastic_compression_example_reports_the_moduli() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("ec");
-    let o = mca(&[
+    mca_ok(&[
         "run",
         "examples/elastic-compression.toml",
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let s = summary(&out);
     let e = s["youngs_modulus_pa"].as_f64().unwrap();
     let nu = s["poisson_ratio"].as_f64().unwrap();
@@ -230,13 +233,12 @@ fn elastic_compression_example_reports_the_moduli() {
 fn a_fracturing_cell_logs_its_cracks_at_the_tensile_strength() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("t");
-    let o = mca(&[
+    mca_ok(&[
         "run",
         "tests/scenarios/tension-cell.toml",
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let cracks = std::fs::read_to_string(out.join("cracks.csv")).unwrap();
     let mut lines = cracks.lines();
     assert_eq!(
@@ -262,13 +264,12 @@ fn a_fracturing_cell_logs_its_cracks_at_the_tensile_strength() {
 fn calibrate_writes_a_material_block_and_a_line_per_point() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("cal");
-    let o = mca(&[
+    let o = mca_ok(&[
         "calibrate",
         "examples/concrete-data.toml",
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let report = String::from_utf8_lossy(&o.stdout).into_owned();
     assert_eq!(
         report
@@ -307,7 +308,7 @@ fn calibrate_writes_a_material_block_and_a_line_per_point() {
 fn calibrate_builds_a_table_law_that_reproduces_every_point() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("cal");
-    let o = mca(&[
+    let o = mca_ok(&[
         "calibrate",
         "--time-law",
         "table",
@@ -315,7 +316,6 @@ fn calibrate_builds_a_table_law_that_reproduces_every_point() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let report = String::from_utf8_lossy(&o.stdout).into_owned();
     // (a): every point, its homogeneous run within 2%, the constant time off.
     let rows: Vec<&str> = report
@@ -457,8 +457,7 @@ fn compare_plots_several_sweeps_and_refuses_what_is_not_one() {
 fn timings_account_for_the_loops_wall_time_by_stage() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("t");
-    let o = mca(&["run", RESUME, "--out", out.to_str().unwrap(), "--timings"]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let o = mca_ok(&["run", RESUME, "--out", out.to_str().unwrap(), "--timings"]);
     let err = stderr(&o);
     let head = err
         .lines()
@@ -516,13 +515,12 @@ fn timings_account_for_the_loops_wall_time_by_stage() {
 fn plane_strain_compression_example_recovers_e_and_nu() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("pc");
-    let o = mca(&[
+    mca_ok(&[
         "run",
         "examples/plane-compression.toml",
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let s = summary(&out);
     let e = s["youngs_modulus_pa"].as_f64().unwrap();
     let nu = s["poisson_ratio"].as_f64().unwrap();
@@ -530,13 +528,12 @@ fn plane_strain_compression_example_recovers_e_and_nu() {
     assert!((nu - 0.2).abs() < 0.01, "ν = {nu}");
     // The same compression in 3D agrees within 3% (plane strain corrected).
     let out3 = tmp.path().join("c3");
-    let o = mca(&[
+    mca_ok(&[
         "run",
         "tests/scenarios/compression-3d-sc.toml",
         "--out",
         out3.to_str().unwrap(),
     ]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let e3 = summary(&out3)["youngs_modulus_pa"].as_f64().unwrap();
     assert!((e / e3 - 1.0).abs() < 0.03, "2D E {e:e} vs 3D E {e3:e}");
     // The frames of a 2D run lie in the plane z = 0.
@@ -660,8 +657,7 @@ fn a_resumed_run_with_a_table_law_is_bit_identical() {
 fn resumes_bit_identically(scenario: &str, stop_lists: &[Vec<u64>]) {
     let tmp = tempfile::tempdir().unwrap();
     let full = tmp.path().join("full");
-    let o = mca(&["run", scenario, "--out", full.to_str().unwrap()]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    mca_ok(&["run", scenario, "--out", full.to_str().unwrap()]);
     let want = outputs(&full);
     assert!(want.contains_key("cracks.csv") && want.contains_key("frames/elements_000002.vtu"));
     for stops in stop_lists {
@@ -681,8 +677,7 @@ fn resumes_bit_identically(scenario: &str, stop_lists: &[Vec<u64>]) {
             let o = mca(&["resume", d, "--stop-at-step", &again.to_string()]);
             assert_eq!(o.status.code(), Some(130), "{}", stderr(&o));
         }
-        let o = mca(&["resume", d]);
-        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+        mca_ok(&["resume", d]);
         let got = outputs(&dir);
         assert_eq!(
             got.keys().collect::<Vec<_>>(),
@@ -757,8 +752,7 @@ fn a_damaged_or_foreign_checkpoint_is_refused() {
     }
     // The good one still resumes.
     std::fs::write(&path, &good).unwrap();
-    let o = mca(&["resume", d]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    mca_ok(&["resume", d]);
 }
 
 const SWEEP: &str = "tests/scenarios/tension-sweep.toml";
@@ -797,8 +791,7 @@ fn sweep_refuses_an_empty_or_non_positive_rate_list() {
 
 #[test]
 fn check_says_which_rates_are_scaled_and_which_are_too_fast_for_equilibrium() {
-    let o = mca(&["check", SWEEP, "--rates", "0.01,1000"]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let o = mca_ok(&["check", SWEEP, "--rates", "0.01,1000"]);
     let text = String::from_utf8_lossy(&o.stdout).into_owned();
     let scaled = text
         .lines()
@@ -819,7 +812,7 @@ fn check_says_which_rates_are_scaled_and_which_are_too_fast_for_equilibrium() {
 fn sweep_writes_the_dif_curve_and_one_run_per_rate() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("sweep");
-    let o = mca(&[
+    mca_ok(&[
         "sweep",
         SWEEP,
         "--out",
@@ -827,7 +820,6 @@ fn sweep_writes_the_dif_curve_and_one_run_per_rate() {
         "--jobs",
         "2",
     ]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let csv = std::fs::read_to_string(out.join("dif.csv")).unwrap();
     let lines: Vec<&str> = csv.lines().collect();
     assert_eq!(
@@ -895,7 +887,7 @@ fn spawn_run_under_way(dir: &Path, bytes: u64, stderr: std::process::Stdio) -> s
 fn sigint_writes_a_checkpoint_and_the_run_resumes_to_the_same_end() {
     let tmp = tempfile::tempdir().unwrap();
     let full = tmp.path().join("full");
-    let o = mca(&[
+    mca_ok(&[
         "run",
         SWEEP,
         "--out",
@@ -903,7 +895,6 @@ fn sigint_writes_a_checkpoint_and_the_run_resumes_to_the_same_end() {
         "--threads",
         "1",
     ]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let dir = tmp.path().join("int");
     // Interrupt once the run is under way.
     let child = spawn_run_under_way(&dir, 4096, std::process::Stdio::piped());
@@ -928,8 +919,7 @@ fn sigint_writes_a_checkpoint_and_the_run_resumes_to_the_same_end() {
     // Everything on disk is complete: the history ends with a full line.
     let h = std::fs::read_to_string(dir.join("history.csv")).unwrap();
     assert!(h.ends_with('\n'));
-    let o = mca(&["resume", dir.to_str().unwrap(), "--threads", "1"]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    mca_ok(&["resume", dir.to_str().unwrap(), "--threads", "1"]);
     let (want, got) = (outputs(&full), outputs(&dir));
     assert_eq!(
         got.keys().collect::<Vec<_>>(),
@@ -1028,8 +1018,7 @@ fn shpb_sweeps_take_striker_velocities_and_refuse_rates() {
     refused(SHPB, "--velocities", "4,-1", "--velocities: \"-1\" is not positive: every striker velocity must be a positive speed in m/s");
     assert!(!out.exists());
     // The scenario's velocities, 4 and 8 m/s.
-    let o = mca(&["sweep", SHPB, "--out", out.to_str().unwrap(), "--jobs", "2"]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    mca_ok(&["sweep", SHPB, "--out", out.to_str().unwrap(), "--jobs", "2"]);
     let csv = std::fs::read_to_string(out.join("dif.csv")).unwrap();
     let lines: Vec<&str> = csv.lines().collect();
     assert_eq!(
@@ -1054,8 +1043,7 @@ fn shpb_sweeps_take_striker_velocities_and_refuse_rates() {
         assert_eq!(&bytes[1..4], b"PNG", "{png}");
     }
     // mca check says what each velocity gives.
-    let o = mca(&["check", SHPB]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let o = mca_ok(&["check", SHPB]);
     let text = String::from_utf8_lossy(&o.stdout).into_owned();
     assert!(
         text.lines()
@@ -1068,8 +1056,7 @@ fn shpb_sweeps_take_striker_velocities_and_refuse_rates() {
 fn a_resumed_shpb_run_is_bit_identical_to_an_uninterrupted_one() {
     let tmp = tempfile::tempdir().unwrap();
     let full = tmp.path().join("full");
-    let o = mca(&["run", SHPB, "--out", full.to_str().unwrap()]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    mca_ok(&["run", SHPB, "--out", full.to_str().unwrap()]);
     let want = outputs(&full);
     assert!(want.contains_key("bars.csv") && want.contains_key("shpb.csv"));
     for stops in [vec![1u64], vec![400, 800]] {
@@ -1088,8 +1075,7 @@ fn a_resumed_shpb_run_is_bit_identical_to_an_uninterrupted_one() {
             let o = mca(&["resume", d, "--stop-at-step", &again.to_string()]);
             assert_eq!(o.status.code(), Some(130), "{}", stderr(&o));
         }
-        let o = mca(&["resume", d]);
-        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+        mca_ok(&["resume", d]);
         let got = outputs(&dir);
         assert_eq!(
             got.keys().collect::<Vec<_>>(),

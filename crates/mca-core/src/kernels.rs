@@ -49,6 +49,27 @@ fn has_avx2() -> bool {
     }
 }
 
+/// A public kernel `$name` that runs `$imp` compiled for AVX2 when the CPU
+/// has it, and for the baseline otherwise (`$imp` is `#[inline(always)]`,
+/// so each version is a copy of it built for its instruction set).
+macro_rules! kernel {
+    ($(#[$doc:meta])* $name:ident => $imp:ident ($($arg:ident: $ty:ty),* $(,)?)) => {
+        $(#[$doc])*
+        pub fn $name($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            if has_avx2() {
+                #[target_feature(enable = "avx2")]
+                unsafe fn avx2($($arg: $ty),*) {
+                    $imp($($arg),*)
+                }
+                // SAFETY: the CPU has AVX2 (checked just above).
+                return unsafe { avx2($($arg),*) };
+            }
+            $imp($($arg),*)
+        }
+    };
+}
+
 /// Inputs of the pair-kinematics kernel for one chunk of pairs.
 pub struct KinematicsIn<'a> {
     /// Element positions.
@@ -97,22 +118,11 @@ pub struct KinematicsOut<'a> {
     pub de: &'a mut [f64],
 }
 
-/// Stage 3 for one chunk: pair kinematics, objective rotation of the stored
-/// shear (F7), slip of the contact point (F5, F6) and the tangential split
-/// (F12).
-pub fn pair_kinematics(inp: &KinematicsIn, out: KinematicsOut) {
-    #[cfg(target_arch = "x86_64")]
-    if has_avx2() {
-        // SAFETY: the CPU has AVX2 (checked just above).
-        return unsafe { pair_kinematics_avx2(inp, out) };
-    }
-    kinematics_impl(inp, out)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn pair_kinematics_avx2(inp: &KinematicsIn, out: KinematicsOut) {
-    kinematics_impl(inp, out)
+kernel! {
+    /// Stage 3 for one chunk: pair kinematics, objective rotation of the
+    /// stored shear (F7), slip of the contact point (F5, F6) and the
+    /// tangential split (F12).
+    pair_kinematics => kinematics_impl(inp: &KinematicsIn, out: KinematicsOut)
 }
 
 #[inline(always)]
@@ -254,23 +264,12 @@ pub struct NormalIn<'a> {
     pub equalize: Option<(&'a [f64], &'a [f64])>,
 }
 
-/// The normal split of every pair of a chunk as a bond: the common normal
-/// stress `sigma` after the step and, with [`NormalIn::equalize`], the
-/// elastic energy `lost` by pulling unequal sides together (0 for equal
-/// sides).
-pub fn normal_split(inp: &NormalIn, sigma: &mut [f64], lost: &mut [f64]) {
-    #[cfg(target_arch = "x86_64")]
-    if has_avx2() {
-        // SAFETY: the CPU has AVX2 (checked just above).
-        return unsafe { normal_split_avx2(inp, sigma, lost) };
-    }
-    normal_impl(inp, sigma, lost)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn normal_split_avx2(inp: &NormalIn, sigma: &mut [f64], lost: &mut [f64]) {
-    normal_impl(inp, sigma, lost)
+kernel! {
+    /// The normal split of every pair of a chunk as a bond: the common
+    /// normal stress `sigma` after the step and, with
+    /// [`NormalIn::equalize`], the elastic energy `lost` by pulling unequal
+    /// sides together (0 for equal sides).
+    normal_split => normal_impl(inp: &NormalIn, sigma: &mut [f64], lost: &mut [f64])
 }
 
 #[inline(always)]
@@ -337,30 +336,14 @@ fn normal_impl(inp: &NormalIn, sigma: &mut [f64], lost: &mut [f64]) {
     }
 }
 
-/// The tractions σ n + τ of both sides of a chunk of pairs.
-pub fn tractions(
-    n: &[DVec3],
-    sigma: (&[f64], &[f64]),
-    tau: (&[DVec3], &[DVec3]),
-    out: (&mut [DVec3], &mut [DVec3]),
-) {
-    #[cfg(target_arch = "x86_64")]
-    if has_avx2() {
-        // SAFETY: the CPU has AVX2 (checked just above).
-        return unsafe { tractions_avx2(n, sigma, tau, out) };
-    }
-    tractions_impl(n, sigma, tau, out)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn tractions_avx2(
-    n: &[DVec3],
-    sigma: (&[f64], &[f64]),
-    tau: (&[DVec3], &[DVec3]),
-    out: (&mut [DVec3], &mut [DVec3]),
-) {
-    tractions_impl(n, sigma, tau, out)
+kernel! {
+    /// The tractions σ n + τ of both sides of a chunk of pairs.
+    tractions => tractions_impl(
+        n: &[DVec3],
+        sigma: (&[f64], &[f64]),
+        tau: (&[DVec3], &[DVec3]),
+        out: (&mut [DVec3], &mut [DVec3]),
+    )
 }
 
 #[inline(always)]
@@ -385,34 +368,17 @@ fn tractions_impl(
     }
 }
 
-/// The Drucker–Prager equivalent stress (F24) and the mean stress of the
-/// pair tensor (F25) of every pair of a chunk, with `psi` = σ_c/σ_t of
-/// each pair's material.
-pub fn pair_equivalent_stress(
-    stress: &[Sym],
-    (i, j): (&[u32], &[u32]),
-    (q_i, q_j): (&[f64], &[f64]),
-    psi: &[f64],
-    (seq, mean): (&mut [f64], &mut [f64]),
-) {
-    #[cfg(target_arch = "x86_64")]
-    if has_avx2() {
-        // SAFETY: the CPU has AVX2 (checked just above).
-        return unsafe { equivalent_avx2(stress, (i, j), (q_i, q_j), psi, (seq, mean)) };
-    }
-    equivalent_impl(stress, (i, j), (q_i, q_j), psi, (seq, mean))
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn equivalent_avx2(
-    stress: &[Sym],
-    ij: (&[u32], &[u32]),
-    q: (&[f64], &[f64]),
-    psi: &[f64],
-    out: (&mut [f64], &mut [f64]),
-) {
-    equivalent_impl(stress, ij, q, psi, out)
+kernel! {
+    /// The Drucker–Prager equivalent stress (F24) and the mean stress of the
+    /// pair tensor (F25) of every pair of a chunk, with `psi` = σ_c/σ_t of
+    /// each pair's material.
+    pair_equivalent_stress => equivalent_impl(
+        stress: &[Sym],
+        ij: (&[u32], &[u32]),
+        q: (&[f64], &[f64]),
+        psi: &[f64],
+        out: (&mut [f64], &mut [f64]),
+    )
 }
 
 #[inline(always)]

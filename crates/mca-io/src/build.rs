@@ -496,26 +496,24 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
         |v| v >= 0.0,
         "must not be negative",
     );
-    let duration = match &run.duration {
-        Some(q) => c.bounded(
+    let duration = run.duration.as_ref().and_then(|q| {
+        c.bounded(
             q,
             "run.duration",
             Dim::Time,
             |v| v > 0.0,
             "must be positive",
-        ),
-        None => None,
-    };
-    let stop_strain = match &run.axial_strain {
-        Some(q) => c.bounded(
+        )
+    });
+    let stop_strain = run.axial_strain.as_ref().and_then(|q| {
+        c.bounded(
             q,
             "run.axial_strain",
             Dim::Dimensionless,
             |v| v > 0.0 && v < 1.0,
             "must be between 0 and 1",
-        ),
-        None => None,
-    };
+        )
+    });
     if run.duration.is_none() && run.axial_strain.is_none() && sf.test.is_none() {
         c.problem(
             0..0,
@@ -984,16 +982,15 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
                 "must not be negative",
             )
             .unwrap_or(0.0);
-        let release = match &b.release {
-            Some(q) => c.bounded(
+        let release = b.release.as_ref().and_then(|q| {
+            c.bounded(
                 q,
                 &key("release"),
                 Dim::Time,
                 |v| v > 0.0,
                 "must be positive",
-            ),
-            None => None,
-        };
+            )
+        });
         if let Some(v) = &b.velocity {
             let mut comps = [None; 3];
             for (a, q) in v.get_ref().components().iter().enumerate() {

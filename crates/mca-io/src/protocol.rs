@@ -216,10 +216,10 @@ pub fn parse(
         return None;
     }
     let pos = |v: f64| v > 0.0;
-    let strain_rate = match &s.strain_rate {
-        Some(q) => c.bounded(q, "test.strain_rate", Dim::Rate, pos, "must be positive"),
-        None => None,
-    };
+    let strain_rate = s
+        .strain_rate
+        .as_ref()
+        .and_then(|q| c.bounded(q, "test.strain_rate", Dim::Rate, pos, "must be positive"));
     let axis = match &s.axis {
         Some(a) => {
             let allowed: &[&str] = if plane { &["x", "y"] } else { &["x", "y", "z"] };
@@ -235,10 +235,10 @@ pub fn parse(
         Some(p) => c.choice(p, "test.platens", &["free-slip", "bonded"]) == Some("bonded"),
         None => false,
     };
-    let platen_depth = match &s.platen_depth {
-        Some(q) => c.bounded(q, "test.platen_depth", Dim::Length, pos, "must be positive"),
-        None => None,
-    };
+    let platen_depth = s
+        .platen_depth
+        .as_ref()
+        .and_then(|q| c.bounded(q, "test.platen_depth", Dim::Length, pos, "must be positive"));
     let pressure = match (&s.confining_pressure, kind) {
         (Some(q), Some(TestKind::ConfinedCompression)) => c.bounded(
             q,
@@ -266,16 +266,15 @@ pub fn parse(
         }
         _ => Some(0.0),
     };
-    let ramp = match &s.ramp {
-        Some(q) => c.bounded(
+    let ramp = s.ramp.as_ref().and_then(|q| {
+        c.bounded(
             q,
             "test.ramp",
             Dim::Time,
             |v| v >= 0.0,
             "must not be negative",
-        ),
-        None => None,
-    };
+        )
+    });
     let stop_drop = c.optional(
         &s.stop_drop,
         "test.stop_drop",
@@ -288,24 +287,23 @@ pub fn parse(
         |v| (0.0..1.0).contains(&v),
         "must be at least 0 (0: run to max_strain) and below 1",
     );
-    let max_strain = match &s.max_strain {
-        Some(q) => c.bounded(
+    let max_strain = s.max_strain.as_ref().and_then(|q| {
+        c.bounded(
             q,
             "test.max_strain",
             Dim::Dimensionless,
             |v| v > 0.0 && v < 1.0,
             "must be between 0 and 1",
-        ),
-        None => None,
-    };
+        )
+    });
     let rates = match &s.rates {
         Some(r) => parse_rates(c, r, "test.rates").unwrap_or_default(),
         None => Vec::new(),
     };
-    let reference_rate = match &s.reference_rate {
-        Some(q) => c.bounded(q, "test.reference_rate", Dim::Rate, pos, "must be positive"),
-        None => None,
-    };
+    let reference_rate = s
+        .reference_rate
+        .as_ref()
+        .and_then(|q| c.bounded(q, "test.reference_rate", Dim::Rate, pos, "must be positive"));
     let min_transits = c.optional(
         &s.min_transits,
         "test.min_transits",
@@ -314,16 +312,15 @@ pub fn parse(
         |v| v >= 1.0,
         "must be at least 1",
     );
-    let resolution = match &s.resolution {
-        Some(q) => c.bounded(
+    let resolution = s.resolution.as_ref().and_then(|q| {
+        c.bounded(
             q,
             "test.resolution",
             Dim::Dimensionless,
             |v| v >= 2.0,
             "must be at least 2 elements across",
-        ),
-        None => None,
-    };
+        )
+    });
     Some(TestParams {
         kind: kind?,
         strain_rate,
@@ -899,26 +896,24 @@ fn parse_shpb(
         |v| v >= 0.0,
         "must not be negative (0: no pulse shaper)",
     );
-    let duration = match &s.duration {
-        Some(q) => c.bounded(
+    let duration = s.duration.as_ref().and_then(|q| {
+        c.bounded(
             q,
             "test.duration",
             Dim::Time,
             |v| v > 0.0,
             "must be positive",
-        ),
-        None => None,
-    };
-    let reference_strength = match &s.reference_strength {
-        Some(q) => c.bounded(
+        )
+    });
+    let reference_strength = s.reference_strength.as_ref().and_then(|q| {
+        c.bounded(
             q,
             "test.reference_strength",
             Dim::Pressure,
             |v| v > 0.0,
             "must be positive",
-        ),
-        None => None,
-    };
+        )
+    });
     let velocities = match &s.velocities {
         Some(v) => {
             parse_list(c, v, "test.velocities", Dim::Velocity, "velocity").unwrap_or_default()
@@ -947,10 +942,9 @@ fn parse_shpb(
         (Some(st), None) => {
             let ss = st.get_ref();
             let key = |f: &str| format!("test.striker.{f}");
-            velocity = match &ss.velocity {
-                Some(q) => c.bounded(q, &key("velocity"), Dim::Velocity, pos, "must be positive"),
-                None => None,
-            };
+            velocity = ss.velocity.as_ref().and_then(|q| {
+                c.bounded(q, &key("velocity"), Dim::Velocity, pos, "must be positive")
+            });
             let length = c.bounded(
                 &ss.length,
                 &key("length"),

@@ -1,6 +1,8 @@
 //! The virtual laboratory: standard tests built from scenarios, run, and
 //! checked against closed forms and against each other.
 
+mod common;
+use common::ROCK;
 use mca_io::build::{build_with, Options};
 use mca_lab::protocol::{element_strength, TestKind};
 use mca_lab::{Observer, Outcome, Row};
@@ -38,25 +40,6 @@ fn peak(o: &Outcome) -> f64 {
 fn rel(a: f64, b: f64) -> f64 {
     (a - b).abs() / b.abs()
 }
-
-/// A sandstone-like rock (3D), the element strengths of examples/.
-const ROCK: &str = r#"
-[material]
-density = "2300 kg/m3"
-youngs_modulus = "15 GPa"
-poisson_ratio = 0.25
-friction = 0.5
-[material.plasticity]
-compressive_yield = "120 MPa"
-tensile_yield = "12 MPa"
-dilatancy = 0.1
-hardening = "-2 GPa"
-[material.fracture]
-compressive_strength = "100 MPa"
-tensile_strength = "10 MPa"
-weibull_modulus = 6
-seed = 7
-"#;
 
 /// A small cylinder, 6 elements across and 12 long.
 const CYLINDER: &str = r#"

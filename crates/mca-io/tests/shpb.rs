@@ -2,6 +2,8 @@
 //! elastic specimens against the acoustic closed forms of 1D waves, and the
 //! equilibrium of a rock specimen with and without a pulse shaper.
 
+mod common;
+use common::ROCK;
 use mca_io::build::{build_with, Built, Options};
 use mca_lab::shpb::Analysis;
 use mca_lab::{Observer, Row};
@@ -198,20 +200,7 @@ fn a_specimen_of_another_impedance_reflects_and_transmits_by_the_acoustic_coeffi
 /// rise time `shaper`.
 fn rock(shaper: &str) -> String {
     format!(
-        r#"[material]
-density = "2300 kg/m3"
-youngs_modulus = "15 GPa"
-poisson_ratio = 0.25
-[material.plasticity]
-compressive_yield = "120 MPa"
-tensile_yield = "12 MPa"
-dilatancy = 0.1
-hardening = "-2 GPa"
-[material.fracture]
-compressive_strength = "100 MPa"
-tensile_strength = "10 MPa"
-weibull_modulus = 6
-seed = 7
+        r#"{ROCK}
 [specimen]
 shape = "cylinder"
 diameter = "20 mm"
