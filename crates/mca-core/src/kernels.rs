@@ -4,9 +4,10 @@
 //! Each kernel first gathers what it needs of the two elements of every
 //! pair in the chunk into small local arrays (the only indirect loads), then
 //! runs a branch-free loop over the chunk that does the arithmetic. The loop
-//! is compiled twice: for the portable baseline and, on x86-64, for AVX2
-//! (chosen at run time). Both are the same IEEE operations in the same order
-//! (no fused multiply–add), so every build gives the same bits, and the
+//! is compiled three times: for the portable baseline and, on x86-64, for
+//! AVX2 and for AVX-512F (the best the CPU has is chosen at run time). All
+//! are the same IEEE operations in the same order (no fused multiply–add),
+//! so every version gives the same bits, and the
 //! results do not depend on the number of threads (each pair is computed
 //! alone).
 
@@ -15,49 +16,80 @@ use crate::loading::Cell;
 use crate::material::ElasticConstants;
 use crate::math::Sym;
 use glam::DVec3;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicU8, Ordering};
 
 /// Pairs per chunk: the unit of the kernels and of the parallel split.
 pub const CHUNK: usize = 256;
 
-static BASELINE_ONLY: AtomicBool = AtomicBool::new(false);
-
-/// Run the baseline versions even where AVX2 is available (for tests that
-/// compare the two).
-pub fn force_baseline(on: bool) {
-    BASELINE_ONLY.store(on, Ordering::Relaxed);
+/// The instruction sets the kernels are compiled for, in increasing order.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+#[repr(u8)]
+pub enum Simd {
+    /// The portable baseline of the build target.
+    Baseline = 0,
+    /// x86-64 with AVX2.
+    Avx2 = 1,
+    /// x86-64 with AVX-512F.
+    Avx512 = 2,
 }
 
-/// Which versions of the kernels run: "avx2" or "baseline".
-pub fn simd_level() -> &'static str {
-    if has_avx2() {
-        "avx2"
-    } else {
-        "baseline"
+impl Simd {
+    /// Its name: "baseline", "avx2" or "avx512".
+    pub fn name(self) -> &'static str {
+        match self {
+            Simd::Baseline => "baseline",
+            Simd::Avx2 => "avx2",
+            Simd::Avx512 => "avx512",
+        }
     }
 }
 
-#[inline]
-fn has_avx2() -> bool {
+static LIMIT: AtomicU8 = AtomicU8::new(Simd::Avx512 as u8);
+
+/// Run no version above `level` even where the CPU has more (for tests that
+/// compare the versions; `Simd::Avx512` lifts the limit).
+pub fn limit_simd(level: Simd) {
+    LIMIT.store(level as u8, Ordering::Relaxed);
+}
+
+/// The version of the kernels that runs: the best the CPU has, within the
+/// limit of [`limit_simd`].
+pub fn simd_level() -> Simd {
+    let limit = LIMIT.load(Ordering::Relaxed);
     #[cfg(target_arch = "x86_64")]
     {
-        !BASELINE_ONLY.load(Ordering::Relaxed) && std::arch::is_x86_feature_detected!("avx2")
+        if limit >= Simd::Avx512 as u8 && std::arch::is_x86_feature_detected!("avx512f") {
+            return Simd::Avx512;
+        }
+        if limit >= Simd::Avx2 as u8 && std::arch::is_x86_feature_detected!("avx2") {
+            return Simd::Avx2;
+        }
     }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
+    let _ = limit;
+    Simd::Baseline
 }
 
-/// A public kernel `$name` that runs `$imp` compiled for AVX2 when the CPU
-/// has it, and for the baseline otherwise (`$imp` is `#[inline(always)]`,
-/// so each version is a copy of it built for its instruction set).
+/// A public kernel `$name` that runs `$imp` compiled for AVX-512F or AVX2
+/// when the CPU has it, and for the baseline otherwise (`$imp` is
+/// `#[inline(always)]`, so each version is a copy of it built for its
+/// instruction set).
 macro_rules! kernel {
     ($(#[$doc:meta])* $name:ident => $imp:ident ($($arg:ident: $ty:ty),* $(,)?)) => {
         $(#[$doc])*
         pub fn $name($($arg: $ty),*) {
             #[cfg(target_arch = "x86_64")]
-            if has_avx2() {
+            let level = simd_level();
+            #[cfg(target_arch = "x86_64")]
+            if level == Simd::Avx512 {
+                #[target_feature(enable = "avx512f")]
+                unsafe fn avx512($($arg: $ty),*) {
+                    $imp($($arg),*)
+                }
+                // SAFETY: the CPU has AVX-512F (checked just above).
+                return unsafe { avx512($($arg),*) };
+            }
+            #[cfg(target_arch = "x86_64")]
+            if level == Simd::Avx2 {
                 #[target_feature(enable = "avx2")]
                 unsafe fn avx2($($arg: $ty),*) {
                     $imp($($arg),*)
@@ -333,38 +365,6 @@ fn normal_impl(inp: &NormalIn, sigma: &mut [f64], lost: &mut [f64]) {
                 - u(sp.q_j, sp.g_j, sp.d_j, eq, mbj[l]);
             lost[l] = if s_i != s_j { e } else { 0.0 };
         }
-    }
-}
-
-kernel! {
-    /// The tractions σ n + τ of both sides of a chunk of pairs.
-    tractions => tractions_impl(
-        n: &[DVec3],
-        sigma: (&[f64], &[f64]),
-        tau: (&[DVec3], &[DVec3]),
-        out: (&mut [DVec3], &mut [DVec3]),
-    )
-}
-
-#[inline(always)]
-fn tractions_impl(
-    n: &[DVec3],
-    (si, sj): (&[f64], &[f64]),
-    (taui, tauj): (&[DVec3], &[DVec3]),
-    (ti, tj): (&mut [DVec3], &mut [DVec3]),
-) {
-    let len = ti.len();
-    let (n, si, sj, taui, tauj, tj) = (
-        &n[..len],
-        &si[..len],
-        &sj[..len],
-        &taui[..len],
-        &tauj[..len],
-        &mut tj[..len],
-    );
-    for l in 0..len {
-        ti[l] = si[l] * n[l] + taui[l];
-        tj[l] = sj[l] * n[l] + tauj[l];
     }
 }
 

@@ -47,6 +47,18 @@ pub fn det_sum(v: &[f64]) -> f64 {
     parts.iter().sum()
 }
 
+/// Elements that the plastic return changes the gather of: none, these
+/// (in increasing order), or all.
+enum Changed {
+    Nothing,
+    Elements(Vec<usize>),
+    All,
+}
+
+/// Below one yielding element in `FEW`, the plastic return visits only the
+/// pairs of the yielding elements.
+const FEW: usize = 16;
+
 /// Names of the timed stages, in order.
 pub const STAGE_NAMES: [&str; 11] = [
     "kick+drift",
@@ -109,10 +121,6 @@ pub struct Workspace {
     n: Vec<DVec3>,
     /// Trial normal stress per pair.
     trial: Vec<f64>,
-    /// Traction σ_i n + τ_i per pair.
-    t_i: Vec<DVec3>,
-    /// Traction σ_j n + τ_j per pair.
-    t_j: Vec<DVec3>,
     /// Mean-stress increment per element.
     dm: Vec<f64>,
     /// Per-pair energy dissipated in a stage (plasticity) [J].
@@ -127,10 +135,9 @@ pub struct Workspace {
     plastic: Vec<Option<(f64, f64, f64)>>,
     /// 1 / (G_i q⁰_ji + G_j q⁰_ij) per pair, the denominator of the splits.
     inv_den: Vec<f64>,
-    /// S q⁰_ij / r⁰ per pair: side i's weight in the volumetric and Love sums.
-    w_i: Vec<f64>,
-    /// S q⁰_ji / r⁰ per pair.
-    w_j: Vec<f64>,
+    /// Side weights in the volumetric and Love sums, indexed like `inc`:
+    /// S q⁰_ij / r⁰ at 2 × pair, S q⁰_ji / r⁰ at 2 × pair + 1.
+    w: Vec<f64>,
     /// Stage timers.
     pub timers: StageTimers,
     /// Cell list of the contact search.
@@ -172,8 +179,6 @@ impl Workspace {
         self.r = pairs.rvec.iter().map(|v| v.length()).collect();
         self.n = pairs.rvec.iter().map(|v| v.normalize()).collect();
         self.trial = vec![0.0; np];
-        self.t_i = vec![DVec3::ZERO; np];
-        self.t_j = vec![DVec3::ZERO; np];
         self.dm = vec![0.0; n];
         self.de = vec![0.0; np];
         self.de_fric = vec![0.0; np];
@@ -188,11 +193,13 @@ impl Workspace {
             })
             .collect();
         let r0 = |p: usize| pairs.q_i[p] + pairs.q_j[p];
-        self.w_i = (0..np)
-            .map(|p| pairs.area[p] * pairs.q_i[p] / r0(p))
-            .collect();
-        self.w_j = (0..np)
-            .map(|p| pairs.area[p] * pairs.q_j[p] / r0(p))
+        self.w = (0..np)
+            .flat_map(|p| {
+                [
+                    pairs.area[p] * pairs.q_i[p] / r0(p),
+                    pairs.area[p] * pairs.q_j[p] / r0(p),
+                ]
+            })
             .collect();
     }
 
@@ -205,19 +212,12 @@ impl Workspace {
 /// `value(pair)`: the sums of the volumetric predictor and the mean
 /// corrector, which leave contacts and breaking pairs out (spec F13b/F13c).
 #[inline(always)]
-fn bonded_sum(
-    incs: &[u32],
-    state: &[PairState],
-    w_i: &[f64],
-    w_j: &[f64],
-    value: impl Fn(usize) -> f64,
-) -> f64 {
+fn bonded_sum(incs: &[u32], state: &[PairState], w: &[f64], value: impl Fn(usize) -> f64) -> f64 {
     let mut s = 0.0;
     for &c in incs {
         let q = (c >> 1) as usize;
         if state[q] == PairState::Bonded {
-            let w = if c & 1 == 0 { w_i[q] } else { w_j[q] };
-            s += w * value(q);
+            s += w[c as usize] * value(q);
         }
     }
     s
@@ -278,9 +278,14 @@ impl Simulation {
         self.ws.timers.add(stage::CORRECTOR, &mut clock);
         self.gather_stress_force(true, None);
         self.ws.timers.add(stage::GATHER, &mut clock);
-        // Without a yielding element the gather would give the same bits.
-        if self.ws.has_plasticity && self.plastic_return() {
-            self.gather_stress_force(false, None);
+        // Only the elements whose pairs a plastic return changed gather
+        // anything new (the others would give the same bits).
+        if self.ws.has_plasticity {
+            match self.plastic_return() {
+                Changed::Nothing => {}
+                Changed::Elements(ks) => self.gather_stress_force(false, Some(&ks)),
+                Changed::All => self.gather_stress_force(false, None),
+            }
         }
         self.ws.timers.add(stage::PLASTICITY, &mut clock);
         if self.ws.has_fracture {
@@ -604,14 +609,14 @@ impl Simulation {
         let state = &self.pairs.state;
         let ws = &mut self.ws;
         let (start, inc, dr, consts) = (&ws.inc_start, &ws.inc, &ws.dr, &ws.consts);
-        let (w_i, w_j) = (&ws.w_i, &ws.w_j);
+        let w = &ws.w;
         ws.dm
             .par_iter_mut()
             .with_min_len(MIN_LEN)
             .enumerate()
             .for_each(|(k, dm)| {
                 let incs = &inc[start[k] as usize..start[k + 1] as usize];
-                let s = bonded_sum(incs, state, w_i, w_j, |q| dr[q]);
+                let s = bonded_sum(incs, state, w, |q| dr[q]);
                 *dm = consts[e.material[k] as usize].k * s / e.volume[k];
             });
     }
@@ -653,7 +658,7 @@ impl Simulation {
         let plane = self.dimension == Dimension::PlaneStrain;
         let ws = &mut self.ws;
         let (start, inc, trial, r, consts) = (&ws.inc_start, &ws.inc, &ws.trial, &ws.r, &ws.consts);
-        let (w_i, w_j) = (&ws.w_i, &ws.w_j);
+        let w = &ws.w;
         ws.dm
             .par_iter_mut()
             .with_min_len(MIN_LEN)
@@ -661,7 +666,7 @@ impl Simulation {
             .for_each(|(k, dm)| {
                 // q_current S = (S q⁰/r⁰) r.
                 let incs = &inc[start[k] as usize..start[k + 1] as usize];
-                let s = bonded_sum(incs, state, w_i, w_j, |q| r[q] * trial[q]);
+                let s = bonded_sum(incs, state, w, |q| r[q] * trial[q]);
                 // The increment of the bonds' own Love mean: contacts are
                 // left out of both ends (spec F13b/F13c), otherwise an
                 // opening crack would pump tension into the remaining bonds.
@@ -710,8 +715,7 @@ impl Simulation {
             .then(|| (0..mat.len()).map(bond_mean).collect());
         let p = &mut self.pairs;
         let ws = &mut self.ws;
-        let (dr, dm, n, r, consts, inv_den) =
-            (&ws.dr, &ws.dm, &ws.n, &ws.r, &ws.consts, &ws.inv_den);
+        let (dr, dm, r, consts, inv_den) = (&ws.dr, &ws.dm, &ws.r, &ws.consts, &ws.inv_den);
         let (pi, pj, qi, qj, state, area) = (&p.i, &p.j, &p.q_i, &p.q_j, &p.state, &p.area);
         let (p_t0, p_s0, p_tau0) = (&p.break_t0, &p.break_s0, &p.break_tau0);
         (
@@ -719,8 +723,6 @@ impl Simulation {
             p.sigma_j.par_chunks_mut(CHUNK),
             p.tau_i.par_chunks_mut(CHUNK),
             p.tau_j.par_chunks_mut(CHUNK),
-            ws.t_i.par_chunks_mut(CHUNK),
-            ws.t_j.par_chunks_mut(CHUNK),
             ws.de.par_chunks_mut(CHUNK),
             ws.de_fric.par_chunks_mut(CHUNK),
             ws.de_break.par_chunks_mut(CHUNK),
@@ -728,7 +730,7 @@ impl Simulation {
             .into_par_iter()
             .with_min_len(MIN_CHUNKS)
             .enumerate()
-            .for_each(|(c, (si, sj, taui, tauj, ti, tj, de, dfric, dbreak))| {
+            .for_each(|(c, (si, sj, taui, tauj, de, dfric, dbreak))| {
                 let k0 = c * CHUNK;
                 let len = si.len();
                 // Every pair's split as a bond (vectorized), then the law of
@@ -840,7 +842,6 @@ impl Simulation {
                         }
                     }
                 }
-                kernels::tractions(&n[k0..], (si, sj), (taui, tauj), (ti, tj));
             });
         if self.ws.has_plasticity {
             // Equalization of sides (after plastic corrections) and the
@@ -868,20 +869,15 @@ impl Simulation {
         let plane = self.dimension == Dimension::PlaneStrain;
         let p = &self.pairs;
         let ws = &self.ws;
-        let (start, inc, r, n, t_i, t_j, consts) = (
-            &ws.inc_start,
-            &ws.inc,
-            &ws.r,
-            &ws.n,
-            &ws.t_i,
-            &ws.t_j,
-            &ws.consts,
-        );
-        let (w_i, w_j) = (&ws.w_i, &ws.w_j);
+        let (start, inc, w, r, n, consts) =
+            (&ws.inc_start, &ws.inc, &ws.w, &ws.r, &ws.n, &ws.consts);
+        let (area, state) = (&p.area, &p.state);
+        let (sigma_i, sigma_j, tau_i, tau_j) = (&p.sigma_i, &p.sigma_j, &p.tau_i, &p.tau_j);
         let e = &mut self.elements;
         let (vol, mat) = (&e.volume, &e.material);
-        let state = &p.state;
-        let one = |k: usize, st: &mut Sym, f: &mut DVec3, m: &mut DVec3, bt: &mut f64| {
+        // Element k's stress, force, torque and bonded trace, from its
+        // stress before (for σ_zz in plane strain).
+        let one = |k: usize, st: &Sym| -> (Sym, DVec3, DVec3, f64) {
             let mut bonded_trace = 0.0;
             let mut love = Sym::ZERO;
             let mut force = DVec3::ZERO;
@@ -889,17 +885,16 @@ impl Simulation {
             for &c in &inc[start[k] as usize..start[k + 1] as usize] {
                 let q = (c >> 1) as usize;
                 let side_j = c & 1 == 1;
-                let (w, ts) = if side_j {
-                    (w_j[q], t_j[q])
-                } else {
-                    (w_i[q], t_i[q])
-                };
-                let s = p.area[q];
                 let nn = n[q];
+                // The tractions σ n + τ of both sides.
+                let t_i = sigma_i[q] * nn + tau_i[q];
+                let t_j = sigma_j[q] * nn + tau_j[q];
+                let ts = if side_j { t_j } else { t_i };
+                let s = area[q];
                 // Current contact-point distance times area: w r.
-                let qcs = w * r[q];
+                let qcs = w[c as usize] * r[q];
                 // Force on i is S (σ̄ n + τ̄); on j its opposite.
-                let fp = (0.5 * s) * (t_i[q] + t_j[q]);
+                let fp = (0.5 * s) * (t_i + t_j);
                 force += if side_j { -fp } else { fp };
                 torque += (qcs / s) * nn.cross(fp);
                 love = love.add(&Sym::sym_outer(nn, ts).scale(qcs));
@@ -920,10 +915,7 @@ impl Simulation {
                 torque.x = 0.0;
                 torque.y = 0.0;
             }
-            *st = sig;
-            *bt = bonded_trace / vol[k];
-            *f = force;
-            *m = torque;
+            (sig, force, torque, bonded_trace / vol[k])
         };
         match only {
             None => (
@@ -935,16 +927,15 @@ impl Simulation {
                 .into_par_iter()
                 .with_min_len(MIN_LEN)
                 .enumerate()
-                .for_each(|(k, (st, f, m, bt))| one(k, st, f, m, bt)),
+                .for_each(|(k, (st, f, m, bt))| (*st, *f, *m, *bt) = one(k, st)),
             Some(ks) => {
-                for &k in ks {
-                    one(
-                        k,
-                        &mut e.stress[k],
-                        &mut e.force[k],
-                        &mut e.torque[k],
-                        &mut e.bond_trace[k],
-                    );
+                let new: Vec<_> = ks
+                    .par_iter()
+                    .with_min_len(MIN_LEN)
+                    .map(|&k| one(k, &e.stress[k]))
+                    .collect();
+                for (&k, (st, f, m, bt)) in ks.iter().zip(new) {
+                    (e.stress[k], e.force[k], e.torque[k], e.bond_trace[k]) = (st, f, m, bt);
                 }
             }
         }
@@ -953,8 +944,8 @@ impl Simulation {
     /// Plastic return of every yielding element (F22) and its correction
     /// passed on to the element's side of each pair (F23); the elastic
     /// energy the corrections remove is booked as plastic work. Returns
-    /// whether any element yielded.
-    fn plastic_return(&mut self) -> bool {
+    /// the elements whose gather changed.
+    fn plastic_return(&mut self) -> Changed {
         let dt = self.dt;
         let materials = &self.materials;
         let consts = &self.ws.consts;
@@ -1000,63 +991,101 @@ impl Simulation {
                     *out = Some((r.m, r.mean, old_mean));
                 }
             });
-        if self.ws.plastic.iter().all(|p| p.is_none()) {
-            return false;
-        }
-
-        let bond_means: Vec<f64> = (0..self.elements.len())
-            .map(|k| self.bond_mean(k))
+        let yielded: Vec<usize> = (self.ws.plastic.iter().enumerate())
+            .filter_map(|(k, p)| p.map(|_| k))
             .collect();
+        if yielded.is_empty() {
+            return Changed::Nothing;
+        }
+        let n = self.elements.len();
+        // With few yielding elements only their pairs are visited.
+        let near = (yielded.len() * FEW < n).then(|| self.pairs_of(&yielded));
+        let bond_means: Vec<f64> = (0..n).map(|k| self.bond_mean(k)).collect();
         let plastic = &self.ws.plastic;
         let e = &self.elements;
         let p = &mut self.pairs;
         let (pi, pj, qi, qj, area, state) = (&p.i, &p.j, &p.q_i, &p.q_j, &p.area, &p.state);
-        let n = &self.ws.n;
-        (
-            p.sigma_i.par_iter_mut(),
-            p.sigma_j.par_iter_mut(),
-            p.tau_i.par_iter_mut(),
-            p.tau_j.par_iter_mut(),
-            self.ws.t_i.par_iter_mut(),
-            self.ws.t_j.par_iter_mut(),
-            self.ws.de.par_iter_mut(),
-        )
-            .into_par_iter()
-            .with_min_len(MIN_LEN)
-            .enumerate()
-            .for_each(|(k, (si, sj, taui, tauj, ti, tj, de))| {
-                let (i, j) = (pi[k] as usize, pj[k] as usize);
-                if state[k] != PairState::Bonded || (plastic[i].is_none() && plastic[j].is_none()) {
-                    return;
+        // Pair k's sides corrected by their elements' returns, and the energy
+        // that removes (None if neither element yielded).
+        let correct = |k: usize,
+                       si: &mut f64,
+                       sj: &mut f64,
+                       taui: &mut DVec3,
+                       tauj: &mut DVec3|
+         -> Option<f64> {
+            let (i, j) = (pi[k] as usize, pj[k] as usize);
+            if state[k] != PairState::Bonded || (plastic[i].is_none() && plastic[j].is_none()) {
+                return None;
+            }
+            let mut removed = 0.0;
+            for (el, q, s, t) in [(i, qi[k], si, taui), (j, qj[k], sj, tauj)] {
+                if let Some((m, mean, old)) = plastic[el] {
+                    let c = &consts[e.material[el] as usize];
+                    // The bonds' own mean moves with the element's.
+                    let (mb0, mb1) = (bond_means[el], bond_means[el] + mean - old);
+                    let (s0, t0) = (*s, *t);
+                    *s = mean + m * (s0 - old);
+                    *t *= m;
+                    // Dissipation of a return, 2 B(new, trial − new) with
+                    // B the bilinear form of the side energy
+                    // (S q/4G)(σ² − D σ m + |τ|²): the trial itself never
+                    // did work, only the corrected stress did.
+                    let (ds, dmb, dt) = (s0 - *s, mb0 - mb1, t0 - *t);
+                    removed += area[k] * q / (2.0 * c.g)
+                        * (*s * ds - 0.5 * c.d * (*s * dmb + mb1 * ds) + t.dot(dt));
                 }
-                let mut removed = 0.0;
-                for (el, q, s, t) in [
-                    (i, qi[k], &mut *si, &mut *taui),
-                    (j, qj[k], &mut *sj, &mut *tauj),
-                ] {
-                    if let Some((m, mean, old)) = plastic[el] {
-                        let c = &consts[e.material[el] as usize];
-                        // The bonds' own mean moves with the element's.
-                        let (mb0, mb1) = (bond_means[el], bond_means[el] + mean - old);
-                        let (s0, t0) = (*s, *t);
-                        *s = mean + m * (s0 - old);
-                        *t *= m;
-                        // Dissipation of a return, 2 B(new, trial − new) with
-                        // B the bilinear form of the side energy
-                        // (S q/4G)(σ² − D σ m + |τ|²): the trial itself never
-                        // did work, only the corrected stress did.
-                        let (ds, dmb, dt) = (s0 - *s, mb0 - mb1, t0 - *t);
-                        removed += area[k] * q / (2.0 * c.g)
-                            * (*s * ds - 0.5 * c.d * (*s * dmb + mb1 * ds) + t.dot(dt));
+            }
+            Some(removed)
+        };
+        let de = &mut self.ws.de;
+        match &near {
+            None => (
+                p.sigma_i.par_iter_mut(),
+                p.sigma_j.par_iter_mut(),
+                p.tau_i.par_iter_mut(),
+                p.tau_j.par_iter_mut(),
+                de.par_iter_mut(),
+            )
+                .into_par_iter()
+                .with_min_len(MIN_LEN)
+                .enumerate()
+                .for_each(|(k, (si, sj, taui, tauj, de))| {
+                    if let Some(removed) = correct(k, si, sj, taui, tauj) {
+                        *de = removed;
+                    }
+                }),
+            Some(ks) => {
+                for &k in ks {
+                    let (si, sj) = (&mut p.sigma_i[k], &mut p.sigma_j[k]);
+                    let (taui, tauj) = (&mut p.tau_i[k], &mut p.tau_j[k]);
+                    if let Some(removed) = correct(k, si, sj, taui, tauj) {
+                        de[k] = removed;
                     }
                 }
-                *de = removed;
-                *ti = *si * n[k] + *taui;
-                *tj = *sj * n[k] + *tauj;
-            });
-        self.energy.plastic += det_sum(&self.ws.de);
-        self.ws.de.iter_mut().for_each(|v| *v = 0.0);
-        true
+            }
+        }
+        self.energy.plastic += det_sum(de);
+        match near {
+            None => {
+                de.iter_mut().for_each(|v| *v = 0.0);
+                Changed::All
+            }
+            Some(ks) => {
+                ks.iter().for_each(|&k| de[k] = 0.0);
+                // The yielded elements and their neighbours.
+                let mut touched: Vec<usize> = ks
+                    .iter()
+                    .flat_map(|&k| [p.i[k] as usize, p.j[k] as usize])
+                    .collect();
+                touched.sort_unstable();
+                touched.dedup();
+                if touched.len() * 2 < n {
+                    Changed::Elements(touched)
+                } else {
+                    Changed::All
+                }
+            }
+        }
     }
 
     /// Drucker–Prager fracture of bonded pairs (F24, F25) on the element
@@ -1232,8 +1261,8 @@ impl Simulation {
         // The side weights S q/r⁰ as `Workspace::rebuild` computes them, so
         // that a rebuilt workspace (a resumed run) holds the same bits.
         let r0 = p.q_i[k] + p.q_j[k];
-        self.ws.w_i[k] = p.area[k] * p.q_i[k] / r0;
-        self.ws.w_j[k] = p.area[k] * p.q_j[k] / r0;
+        self.ws.w[2 * k] = p.area[k] * p.q_i[k] / r0;
+        self.ws.w[2 * k + 1] = p.area[k] * p.q_j[k] / r0;
         p.sigma_i[k] = sig;
         p.sigma_j[k] = sig;
         let mu = 0.5 * (ci.friction + cj.friction);
@@ -1244,9 +1273,6 @@ impl Simulation {
             p.tau_i[k] *= f;
             p.tau_j[k] *= f;
         }
-        let nk = self.ws.n[k];
-        self.ws.t_i[k] = sig * nk + p.tau_i[k];
-        self.ws.t_j[k] = sig * nk + p.tau_j[k];
         self.contacts += 1;
     }
 

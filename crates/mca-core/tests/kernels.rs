@@ -1,5 +1,5 @@
-//! The vectorized kernels of the step give the same bits in their AVX2 and
-//! baseline versions, on any number of threads, with every part of the law
+//! The vectorized kernels of the step give the same bits in their AVX-512,
+//! AVX2 and baseline versions, on any number of threads, with every part of the law
 //! acting: two materials, plasticity, fracture with scatter, incubation,
 //! breaking pairs and contacts. (One test in its own binary: it switches
 //! the kernels' version for the whole process.)
@@ -8,6 +8,7 @@ mod common;
 use common::*;
 use glam::DVec3;
 use mca_core::fracture::DruckerPrager;
+use mca_core::kernels::Simd;
 use mca_core::kinetics::{Kinetics, TimeLaw};
 use mca_core::plasticity::{Hardening, Nikolaevsky};
 use mca_core::state::PairState;
@@ -16,11 +17,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 /// The state after 300 steps, and the most pairs breaking at once.
-fn run(threads: usize, baseline: bool) -> (Simulation, usize) {
-    mca_core::kernels::force_baseline(baseline);
-    if baseline {
-        assert_eq!(mca_core::kernels::simd_level(), "baseline");
-    }
+fn run(threads: usize, limit: Simd) -> (Simulation, usize) {
+    mca_core::kernels::limit_simd(limit);
+    assert!(mca_core::kernels::simd_level() <= limit);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
@@ -110,16 +109,19 @@ fn bits(s: &Simulation) -> Vec<u64> {
 }
 
 #[test]
-fn avx2_and_baseline_kernels_give_the_same_bits_on_any_thread_count() {
-    let (a, breaking) = run(1, false);
-    let (b, _) = run(2, true);
-    mca_core::kernels::force_baseline(false);
+fn avx512_avx2_and_baseline_kernels_give_the_same_bits_on_any_thread_count() {
+    let (a, breaking) = run(1, Simd::Avx512);
+    let (b, _) = run(2, Simd::Avx2);
+    let (c, _) = run(2, Simd::Baseline);
+    mca_core::kernels::limit_simd(Simd::Avx512);
     // Every branch of the law acted.
     assert!(a.elements.plastic_strain.iter().any(|&ep| ep > 0.0));
     assert!(a.broken_pairs > 50, "{} bonds broke", a.broken_pairs);
     assert!(breaking > 0 && a.pairs.state.contains(&PairState::Contact));
     assert!(a.energy.friction > 0.0 && a.energy.plastic > 0.0);
     assert_eq!(a.pairs.len(), b.pairs.len());
-    assert_eq!(a.events, b.events);
-    assert_eq!(bits(&a), bits(&b));
+    for other in [&b, &c] {
+        assert_eq!(a.events, other.events);
+        assert_eq!(bits(&a), bits(other));
+    }
 }
