@@ -15,6 +15,7 @@ use crate::law::elastic::{tangential_split, SideParams};
 use crate::loading::Cell;
 use crate::material::ElasticConstants;
 use crate::math::Sym;
+use crate::state::PairState;
 use glam::DVec3;
 use std::sync::atomic::{AtomicU8, Ordering};
 
@@ -146,8 +147,9 @@ pub struct KinematicsOut<'a> {
     pub r: &'a mut [f64],
     /// Unit normal of the last step, replaced by the new one.
     pub n: &'a mut [DVec3],
-    /// Energy of the tangential equalization of unequal sides (added to).
-    pub de: &'a mut [f64],
+    /// Energy of the tangential equalization of unequal sides (added to;
+    /// `None` where it is not booked: without plasticity).
+    pub de: Option<&'a mut [f64]>,
 }
 
 kernel! {
@@ -159,6 +161,18 @@ kernel! {
 
 #[inline(always)]
 fn kinematics_impl(inp: &KinematicsIn, out: KinematicsOut) {
+    // Two loops, so that without the energy buffer its arithmetic is gone.
+    if out.de.is_some() {
+        kinematics_loop::<true>(inp, out)
+    } else {
+        kinematics_loop::<false>(inp, out)
+    }
+}
+
+/// The loop of [`pair_kinematics`], with the energy of equalizing unequal
+/// sides booked if `BOOK`.
+#[inline(always)]
+fn kinematics_loop<const BOOK: bool>(inp: &KinematicsIn, out: KinematicsOut) {
     let len = out.tau_i.len();
     assert!(len <= CHUNK);
     let (pi, pj, img) = (&inp.i[..len], &inp.j[..len], &inp.image[..len]);
@@ -177,14 +191,17 @@ fn kinematics_impl(inp: &KinematicsIn, out: KinematicsOut) {
         n,
         de,
     } = out;
-    let (tau_j, rvec, dr, r, n, de) = (
+    let (tau_j, rvec, dr, r, n) = (
         &mut tau_j[..len],
         &mut rvec[..len],
         &mut dr[..len],
         &mut r[..len],
         &mut n[..len],
-        &mut de[..len],
     );
+    let de = match de {
+        Some(de) => &mut de[..len],
+        None => &mut [],
+    };
     // Gather: the new centre vectors, both spins and both shear moduli.
     let mut d = [[0.0f64; CHUNK]; 3];
     let mut wi = [[0.0f64; CHUNK]; 3];
@@ -255,14 +272,16 @@ fn kinematics_impl(inp: &KinematicsIn, out: KinematicsOut) {
         let (ea, eb) = tangential_split(a, b, DVec3::ZERO, &sp);
         let u = |q: f64, g: f64, t: DVec3| area[l] * q / (4.0 * g) * t.length_squared();
         let lost = u(q_i, sp.g_i, a) + u(q_j, sp.g_j, b) - u(q_i, sp.g_i, ea) - u(q_j, sp.g_j, eb);
-        de[l] += if a != b { lost } else { 0.0 };
-        let (a, b) = tangential_split(a, b, dl, &sp);
-        tau_i[l] = a;
-        tau_j[l] = b;
+        let (ta, tb) = tangential_split(a, b, dl, &sp);
+        tau_i[l] = ta;
+        tau_j[l] = tb;
         rvec[l] = rnew;
         dr[l] = r_new - r_old;
         r[l] = r_new;
         n[l] = n_new;
+        if BOOK {
+            de[l] += if a != b { lost } else { 0.0 };
+        }
     }
 }
 
@@ -366,6 +385,83 @@ fn normal_impl(inp: &NormalIn, sigma: &mut [f64], lost: &mut [f64]) {
             lost[l] = if s_i != s_j { e } else { 0.0 };
         }
     }
+}
+
+/// Inputs of the element gather: the incidence lists and the pair state
+/// after the step's stress update.
+pub struct GatherIn<'a> {
+    /// CSR incidence: start of each element's list.
+    pub inc_start: &'a [u32],
+    /// CSR incidence: pair index × 2 + side (0 = i, 1 = j).
+    pub inc: &'a [u32],
+    /// Side weights S q⁰/r⁰, indexed like `inc` (pair × 2 + side).
+    pub w: &'a [f64],
+    /// Contact areas.
+    pub area: &'a [f64],
+    /// Current unit normals.
+    pub n: &'a [DVec3],
+    /// Current lengths.
+    pub r: &'a [f64],
+    /// Normal stress, side i.
+    pub sigma_i: &'a [f64],
+    /// Normal stress, side j.
+    pub sigma_j: &'a [f64],
+    /// Tangential stress, side i.
+    pub tau_i: &'a [DVec3],
+    /// Tangential stress, side j.
+    pub tau_j: &'a [DVec3],
+    /// Pair states.
+    pub state: &'a [PairState],
+}
+
+/// What an element gathers from its pairs (before the division by its
+/// volume).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct ElementSums {
+    /// Σ w r sym(n ⊗ t) over the element's sides (the Love sum).
+    pub love: Sym,
+    /// Σ of the pair forces on the element.
+    pub force: DVec3,
+    /// Σ of their torques about its centre.
+    pub torque: DVec3,
+    /// Σ w r n·t over its bonded sides.
+    pub bonded_trace: f64,
+}
+
+/// Stage 8 for element `k`: its Love sum, force, torque and bonded trace
+/// over its incidences, in the order of its incidence list, with the
+/// tractions σ n + τ of both sides worked out from the pair stresses.
+///
+/// A scalar loop, built for the baseline only: its AVX2 and AVX-512 builds
+/// measured slower, and so did vectorizing it across incidences or across
+/// elements (the indirect loads cost more than the arithmetic saves).
+#[inline]
+pub fn element_sums(inp: &GatherIn, k: usize) -> ElementSums {
+    let np = inp.area.len();
+    let (w, n, r, area) = (&inp.w[..2 * np], &inp.n[..np], &inp.r[..np], inp.area);
+    let (si, sj) = (&inp.sigma_i[..np], &inp.sigma_j[..np]);
+    let (taui, tauj, state) = (&inp.tau_i[..np], &inp.tau_j[..np], &inp.state[..np]);
+    let mut sums = ElementSums::default();
+    for &c in &inp.inc[inp.inc_start[k] as usize..inp.inc_start[k + 1] as usize] {
+        let q = (c >> 1) as usize;
+        let side_j = c & 1 == 1;
+        let nn = n[q];
+        let t_i = si[q] * nn + taui[q];
+        let t_j = sj[q] * nn + tauj[q];
+        let ts = if side_j { t_j } else { t_i };
+        let s = area[q];
+        // Current contact-point distance times area: w r.
+        let qcs = w[c as usize] * r[q];
+        // Force on i is S (σ̄ n + τ̄); on j its opposite.
+        let fp = (0.5 * s) * (t_i + t_j);
+        sums.force += if side_j { -fp } else { fp };
+        sums.torque += (qcs / s) * nn.cross(fp);
+        sums.love = sums.love.add(&Sym::sym_outer(nn, ts).scale(qcs));
+        if state[q] == PairState::Bonded {
+            sums.bonded_trace += qcs * nn.dot(ts);
+        }
+    }
+    sums
 }
 
 kernel! {

@@ -33,6 +33,7 @@ use crate::math::Sym;
 use crate::sim::{Dimension, Simulation};
 use crate::state::{BreakEvent, BreakMode, Elements, PairState, Pairs};
 use glam::DVec3;
+use rayon::iter::Either;
 use rayon::prelude::*;
 use std::time::{Duration, Instant};
 
@@ -123,11 +124,14 @@ pub struct Workspace {
     trial: Vec<f64>,
     /// Mean-stress increment per element.
     dm: Vec<f64>,
-    /// Per-pair energy dissipated in a stage (plasticity) [J].
+    /// Per-pair energy dissipated in a stage (plasticity) [J]; empty
+    /// without plasticity.
     de: Vec<f64>,
-    /// Per-pair energy dissipated by friction in a step [J].
+    /// Per-pair energy dissipated by friction in a step [J]; empty while
+    /// there can be no contacts.
     de_fric: Vec<f64>,
-    /// Per-pair energy dissipated by the K3 cap of breaking pairs [J].
+    /// Per-pair energy dissipated by the K3 cap of breaking pairs [J];
+    /// empty without a time of bond breaking.
     de_break: Vec<f64>,
 
     /// Per-element result of the plastic return: (M, σ'_mean, σ*_mean), or
@@ -180,9 +184,18 @@ impl Workspace {
         self.n = pairs.rvec.iter().map(|v| v.normalize()).collect();
         self.trial = vec![0.0; np];
         self.dm = vec![0.0; n];
-        self.de = vec![0.0; np];
-        self.de_fric = vec![0.0; np];
-        self.de_break = vec![0.0; np];
+        // The energy buffers only where their law can act.
+        let sized = |needed: bool| if needed { vec![0.0; np] } else { Vec::new() };
+        let contacts = self.has_fracture || pairs.state.contains(&PairState::Contact);
+        let breaking = materials.iter().any(|m| {
+            m.fracture.is_some()
+                && m.kinetics
+                    .as_ref()
+                    .is_some_and(|k| k.breaking_time.time(1.0) > 0.0)
+        });
+        self.de = sized(self.has_plasticity);
+        self.de_fric = sized(contacts);
+        self.de_break = sized(breaking);
         self.plastic = vec![None; n];
 
         self.inv_den = (0..np)
@@ -205,6 +218,16 @@ impl Workspace {
 
     fn is_stale(&self, el: &Elements, pairs: &Pairs) -> bool {
         self.inc_start.len() != el.len() + 1 || self.dr.len() != pairs.len()
+    }
+}
+
+/// The chunks of [`CHUNK`] pairs of a per-pair buffer, or `None` for each
+/// of the `np` pairs' chunks if the buffer is not allocated (empty).
+fn opt_chunks(v: &mut [f64], np: usize) -> impl IndexedParallelIterator<Item = Option<&mut [f64]>> {
+    if v.is_empty() {
+        Either::Left((0..np.div_ceil(CHUNK)).into_par_iter().map(|_| None))
+    } else {
+        Either::Right(v.par_chunks_mut(CHUNK).map(Some))
     }
 }
 
@@ -559,6 +582,7 @@ impl Simulation {
     /// Stage 3: pair kinematics, objective rotation and the tangential law
     /// ([`kernels::pair_kinematics`] over chunks of pairs).
     fn pair_kinematics(&mut self) {
+        let np = self.pairs.len();
         let e = &self.elements;
         let ws = &mut self.ws;
         let p = &mut self.pairs;
@@ -584,7 +608,7 @@ impl Simulation {
             ws.dr.par_chunks_mut(CHUNK),
             ws.r.par_chunks_mut(CHUNK),
             ws.n.par_chunks_mut(CHUNK),
-            ws.de.par_chunks_mut(CHUNK),
+            opt_chunks(&mut ws.de, np),
         )
             .into_par_iter()
             .with_min_len(MIN_CHUNKS)
@@ -606,10 +630,10 @@ impl Simulation {
     /// Stage 4 (F13b): Δσ_mean ≈ K Δθ, Δθ_i = Σ_j S q⁰_ij Δr / (r⁰ Ω_i).
     fn volumetric_predictor(&mut self) {
         let e = &self.elements;
-        let state = &self.pairs.state;
+        let state = &self.pairs.state[..];
         let ws = &mut self.ws;
-        let (start, inc, dr, consts) = (&ws.inc_start, &ws.inc, &ws.dr, &ws.consts);
-        let w = &ws.w;
+        let (start, inc, dr, consts) = (&ws.inc_start[..], &ws.inc[..], &ws.dr[..], &ws.consts[..]);
+        let (w, vol, mat) = (&ws.w[..], &e.volume[..], &e.material[..]);
         ws.dm
             .par_iter_mut()
             .with_min_len(MIN_LEN)
@@ -617,7 +641,7 @@ impl Simulation {
             .for_each(|(k, dm)| {
                 let incs = &inc[start[k] as usize..start[k + 1] as usize];
                 let s = bonded_sum(incs, state, w, |q| dr[q]);
-                *dm = consts[e.material[k] as usize].k * s / e.volume[k];
+                *dm = consts[mat[k] as usize].k * s / vol[k];
             });
     }
 
@@ -654,11 +678,11 @@ impl Simulation {
     /// Stage 6 (F13c): Δσ_mean = (Love mean of the trial stresses) − σ_mean(n).
     fn mean_corrector(&mut self) {
         let e = &self.elements;
-        let state = &self.pairs.state;
+        let state = &self.pairs.state[..];
         let plane = self.dimension == Dimension::PlaneStrain;
         let ws = &mut self.ws;
-        let (start, inc, trial, r, consts) = (&ws.inc_start, &ws.inc, &ws.trial, &ws.r, &ws.consts);
-        let w = &ws.w;
+        let (start, inc, trial, r) = (&ws.inc_start[..], &ws.inc[..], &ws.trial[..], &ws.r[..]);
+        let (w, consts, vol, bt) = (&ws.w[..], &ws.consts[..], &e.volume[..], &e.bond_trace[..]);
         ws.dm
             .par_iter_mut()
             .with_min_len(MIN_LEN)
@@ -670,7 +694,7 @@ impl Simulation {
                 // The increment of the bonds' own Love mean: contacts are
                 // left out of both ends (spec F13b/F13c), otherwise an
                 // opening crack would pump tension into the remaining bonds.
-                let dtr = s / e.volume[k] - e.bond_trace[k];
+                let dtr = s / vol[k] - bt[k];
                 *dm = if plane {
                     // σ_zz follows the in-plane trace with ν (spec §1.9).
                     (1.0 + consts[e.material[k] as usize].nu) * dtr / 3.0
@@ -713,6 +737,7 @@ impl Simulation {
             .ws
             .has_plasticity
             .then(|| (0..mat.len()).map(bond_mean).collect());
+        let np = self.pairs.len();
         let p = &mut self.pairs;
         let ws = &mut self.ws;
         let (dr, dm, r, consts, inv_den) = (&ws.dr, &ws.dm, &ws.r, &ws.consts, &ws.inv_den);
@@ -723,14 +748,14 @@ impl Simulation {
             p.sigma_j.par_chunks_mut(CHUNK),
             p.tau_i.par_chunks_mut(CHUNK),
             p.tau_j.par_chunks_mut(CHUNK),
-            ws.de.par_chunks_mut(CHUNK),
-            ws.de_fric.par_chunks_mut(CHUNK),
-            ws.de_break.par_chunks_mut(CHUNK),
+            opt_chunks(&mut ws.de, np),
+            opt_chunks(&mut ws.de_fric, np),
+            opt_chunks(&mut ws.de_break, np),
         )
             .into_par_iter()
             .with_min_len(MIN_CHUNKS)
             .enumerate()
-            .for_each(|(c, (si, sj, taui, tauj, de, dfric, dbreak))| {
+            .for_each(|(c, (si, sj, taui, tauj, mut de, mut dfric, mut dbreak))| {
                 let k0 = c * CHUNK;
                 let len = si.len();
                 // Every pair's split as a bond (vectorized), then the law of
@@ -761,7 +786,7 @@ impl Simulation {
                             // Sides left unequal by a one-sided plastic
                             // correction are pulled together by the split;
                             // the energy that takes is booked as plastic.
-                            if bond_means.is_some() {
+                            if let Some(de) = de.as_deref_mut() {
                                 de[l] += lost[l];
                             }
                             si[l] = bond[l];
@@ -803,7 +828,9 @@ impl Simulation {
                                 taui[l] *= f;
                                 tauj[l] *= f;
                             }
-                            dbreak[l] = energy;
+                            dbreak
+                                .as_deref_mut()
+                                .expect("breaking pairs have an energy buffer")[l] = energy;
                         }
                         PairState::Contact => {
                             let (a, b) = (&consts[mi as usize], &consts[mj as usize]);
@@ -827,7 +854,9 @@ impl Simulation {
                                     // S q/(2G) |τ*|² f (1 − f) per side (the
                                     // predictor τ* itself never did work).
                                     let w = f * (1.0 - f) * area[k];
-                                    dfric[l] = w
+                                    dfric
+                                        .as_deref_mut()
+                                        .expect("contacts have an energy buffer")[l] = w
                                         * (qi[k] * taui[l].length_squared() / (2.0 * a.g)
                                             + qj[k] * tauj[l].length_squared() / (2.0 * b.g));
                                     taui[l] *= f;
@@ -869,40 +898,28 @@ impl Simulation {
         let plane = self.dimension == Dimension::PlaneStrain;
         let p = &self.pairs;
         let ws = &self.ws;
-        let (start, inc, w, r, n, consts) =
-            (&ws.inc_start, &ws.inc, &ws.w, &ws.r, &ws.n, &ws.consts);
-        let (area, state) = (&p.area, &p.state);
-        let (sigma_i, sigma_j, tau_i, tau_j) = (&p.sigma_i, &p.sigma_j, &p.tau_i, &p.tau_j);
+        let inp = kernels::GatherIn {
+            inc_start: &ws.inc_start,
+            inc: &ws.inc,
+            w: &ws.w,
+            area: &p.area,
+            n: &ws.n,
+            r: &ws.r,
+            sigma_i: &p.sigma_i,
+            sigma_j: &p.sigma_j,
+            tau_i: &p.tau_i,
+            tau_j: &p.tau_j,
+            state: &p.state,
+        };
+        let consts = &ws.consts[..];
         let e = &mut self.elements;
-        let (vol, mat) = (&e.volume, &e.material);
+        let (vol, mat) = (&e.volume[..], &e.material[..]);
         // Element k's stress, force, torque and bonded trace, from its
         // stress before (for σ_zz in plane strain).
         let one = |k: usize, st: &Sym| -> (Sym, DVec3, DVec3, f64) {
-            let mut bonded_trace = 0.0;
-            let mut love = Sym::ZERO;
-            let mut force = DVec3::ZERO;
-            let mut torque = DVec3::ZERO;
-            for &c in &inc[start[k] as usize..start[k + 1] as usize] {
-                let q = (c >> 1) as usize;
-                let side_j = c & 1 == 1;
-                let nn = n[q];
-                // The tractions σ n + τ of both sides.
-                let t_i = sigma_i[q] * nn + tau_i[q];
-                let t_j = sigma_j[q] * nn + tau_j[q];
-                let ts = if side_j { t_j } else { t_i };
-                let s = area[q];
-                // Current contact-point distance times area: w r.
-                let qcs = w[c as usize] * r[q];
-                // Force on i is S (σ̄ n + τ̄); on j its opposite.
-                let fp = (0.5 * s) * (t_i + t_j);
-                force += if side_j { -fp } else { fp };
-                torque += (qcs / s) * nn.cross(fp);
-                love = love.add(&Sym::sym_outer(nn, ts).scale(qcs));
-                if state[q] == PairState::Bonded {
-                    bonded_trace += qcs * nn.dot(ts);
-                }
-            }
-            let mut sig = love.scale(1.0 / vol[k]);
+            let sums = kernels::element_sums(&inp, k);
+            let (mut force, mut torque) = (sums.force, sums.torque);
+            let mut sig = sums.love.scale(1.0 / vol[k]);
             if plane {
                 let nu = if elastic_zz {
                     consts[mat[k] as usize].nu
@@ -915,7 +932,7 @@ impl Simulation {
                 torque.x = 0.0;
                 torque.y = 0.0;
             }
-            (sig, force, torque, bonded_trace / vol[k])
+            (sig, force, torque, sums.bonded_trace / vol[k])
         };
         match only {
             None => (
