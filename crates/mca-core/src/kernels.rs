@@ -437,6 +437,19 @@ pub struct ElementSums {
 /// elements (the indirect loads cost more than the arithmetic saves).
 #[inline]
 pub fn element_sums(inp: &GatherIn, k: usize) -> ElementSums {
+    sums_impl::<true>(inp, k)
+}
+
+/// Only the force and torque of [`element_sums`] (the same bits), for an
+/// element whose own sides did not change.
+#[inline]
+pub fn element_forces(inp: &GatherIn, k: usize) -> (DVec3, DVec3) {
+    let sums = sums_impl::<false>(inp, k);
+    (sums.force, sums.torque)
+}
+
+#[inline(always)]
+fn sums_impl<const LOVE: bool>(inp: &GatherIn, k: usize) -> ElementSums {
     let np = inp.area.len();
     let (w, n, r, area) = (&inp.w[..2 * np], &inp.n[..np], &inp.r[..np], inp.area);
     let (si, sj) = (&inp.sigma_i[..np], &inp.sigma_j[..np]);
@@ -456,9 +469,11 @@ pub fn element_sums(inp: &GatherIn, k: usize) -> ElementSums {
         let fp = (0.5 * s) * (t_i + t_j);
         sums.force += if side_j { -fp } else { fp };
         sums.torque += (qcs / s) * nn.cross(fp);
-        sums.love = sums.love.add(&Sym::sym_outer(nn, ts).scale(qcs));
-        if state[q] == PairState::Bonded {
-            sums.bonded_trace += qcs * nn.dot(ts);
+        if LOVE {
+            sums.love = sums.love.add(&Sym::sym_outer(nn, ts).scale(qcs));
+            if state[q] == PairState::Bonded {
+                sums.bonded_trace += qcs * nn.dot(ts);
+            }
         }
     }
     sums

@@ -48,12 +48,15 @@ pub fn det_sum(v: &[f64]) -> f64 {
     parts.iter().sum()
 }
 
-/// Elements that the plastic return changes the gather of: none, these
-/// (in increasing order), or all.
-enum Changed {
-    Nothing,
-    Elements(Vec<usize>),
-    All,
+/// Which gather of the step.
+enum Gather<'a> {
+    /// The gather of the step's stresses: every element, σ_zz with ν.
+    Step,
+    /// After a plastic return: the yielded elements in full, the force and
+    /// torque of their neighbours (`Workspace::near`).
+    Plastic,
+    /// After fracture: the elements of the changed pairs.
+    Fracture(&'a [usize]),
 }
 
 /// Below one yielding element in `FEW`, the plastic return visits only the
@@ -150,6 +153,9 @@ pub struct Workspace {
     has_plasticity: bool,
     /// Whether any material can fracture.
     has_fracture: bool,
+    /// Per element: whether it has a pair with an element that yielded in
+    /// this step's plastic return.
+    near: Vec<bool>,
 }
 
 impl Workspace {
@@ -299,16 +305,12 @@ impl Simulation {
         self.ws.timers.add(stage::MEAN, &mut clock);
         self.normal_corrector();
         self.ws.timers.add(stage::CORRECTOR, &mut clock);
-        self.gather_stress_force(true, None);
+        self.gather_stress_force(Gather::Step);
         self.ws.timers.add(stage::GATHER, &mut clock);
         // Only the elements whose pairs a plastic return changed gather
         // anything new (the others would give the same bits).
-        if self.ws.has_plasticity {
-            match self.plastic_return() {
-                Changed::Nothing => {}
-                Changed::Elements(ks) => self.gather_stress_force(false, Some(&ks)),
-                Changed::All => self.gather_stress_force(false, None),
-            }
+        if self.ws.has_plasticity && self.plastic_return() {
+            self.gather_stress_force(Gather::Plastic);
         }
         self.ws.timers.add(stage::PLASTICITY, &mut clock);
         if self.ws.has_fracture {
@@ -347,7 +349,7 @@ impl Simulation {
                     .filter(|f| self.breaking_time(f.0) > 0.0)
                     .count() as u64;
                 self.break_pairs(found);
-                self.gather_stress_force(false, Some(&touched));
+                self.gather_stress_force(Gather::Fracture(&touched));
                 self.energy.fracture += before - energy(self);
             }
         }
@@ -892,9 +894,16 @@ impl Simulation {
     }
 
     /// Stage 8: Love stresses, forces and torques; σ_zz in plane strain.
-    /// With `only`, just those elements (the others' pairs did not change,
-    /// so their gather would give the same bits).
-    fn gather_stress_force(&mut self, elastic_zz: bool, only: Option<&[usize]>) {
+    /// Regathers after a plastic return or a fracture skip what did not
+    /// change (its gather would give the same bits): see [`Gather`].
+    fn gather_stress_force(&mut self, which: Gather) {
+        let (elastic_zz, only) = match which {
+            Gather::Step => (true, None),
+            Gather::Plastic => (false, None),
+            Gather::Fracture(only) => (false, Some(only)),
+        };
+        let after_plastic = matches!(which, Gather::Plastic);
+        let (yielded, near) = (&self.ws.plastic[..], &self.ws.near[..]);
         let plane = self.dimension == Dimension::PlaneStrain;
         let p = &self.pairs;
         let ws = &self.ws;
@@ -914,9 +923,24 @@ impl Simulation {
         let consts = &ws.consts[..];
         let e = &mut self.elements;
         let (vol, mat) = (&e.volume[..], &e.material[..]);
-        // Element k's stress, force, torque and bonded trace, from its
-        // stress before (for σ_zz in plane strain).
-        let one = |k: usize, st: &Sym| -> (Sym, DVec3, DVec3, f64) {
+        // Element k's new stress, force, torque and bonded trace, from its
+        // stress before (for σ_zz in plane strain); None if none changed.
+        #[allow(clippy::type_complexity)]
+        let one = |k: usize, st: &Sym, bt: f64| -> Option<(Sym, DVec3, DVec3, f64)> {
+            if after_plastic && yielded[k].is_none() {
+                // Its own sides did not change, so neither did its stress;
+                // its force did if a neighbour yielded.
+                if !near[k] {
+                    return None;
+                }
+                let (mut force, mut torque) = kernels::element_forces(&inp, k);
+                if plane {
+                    force.z = 0.0;
+                    torque.x = 0.0;
+                    torque.y = 0.0;
+                }
+                return Some((*st, force, torque, bt));
+            }
             let sums = kernels::element_sums(&inp, k);
             let (mut force, mut torque) = (sums.force, sums.torque);
             let mut sig = sums.love.scale(1.0 / vol[k]);
@@ -932,7 +956,7 @@ impl Simulation {
                 torque.x = 0.0;
                 torque.y = 0.0;
             }
-            (sig, force, torque, sums.bonded_trace / vol[k])
+            Some((sig, force, torque, sums.bonded_trace / vol[k]))
         };
         match only {
             None => (
@@ -944,15 +968,21 @@ impl Simulation {
                 .into_par_iter()
                 .with_min_len(MIN_LEN)
                 .enumerate()
-                .for_each(|(k, (st, f, m, bt))| (*st, *f, *m, *bt) = one(k, st)),
+                .for_each(|(k, (st, f, m, bt))| {
+                    if let Some(new) = one(k, st, *bt) {
+                        (*st, *f, *m, *bt) = new;
+                    }
+                }),
             Some(ks) => {
                 let new: Vec<_> = ks
                     .par_iter()
                     .with_min_len(MIN_LEN)
-                    .map(|&k| one(k, &e.stress[k]))
+                    .map(|&k| one(k, &e.stress[k], e.bond_trace[k]))
                     .collect();
-                for (&k, (st, f, m, bt)) in ks.iter().zip(new) {
-                    (e.stress[k], e.force[k], e.torque[k], e.bond_trace[k]) = (st, f, m, bt);
+                for (&k, new) in ks.iter().zip(new) {
+                    if let Some(new) = new {
+                        (e.stress[k], e.force[k], e.torque[k], e.bond_trace[k]) = new;
+                    }
                 }
             }
         }
@@ -961,8 +991,9 @@ impl Simulation {
     /// Plastic return of every yielding element (F22) and its correction
     /// passed on to the element's side of each pair (F23); the elastic
     /// energy the corrections remove is booked as plastic work. Returns
-    /// the elements whose gather changed.
-    fn plastic_return(&mut self) -> Changed {
+    /// whether any element yielded; the elements with a pair to one are
+    /// marked in `ws.near`.
+    fn plastic_return(&mut self) -> bool {
         let dt = self.dt;
         let materials = &self.materials;
         let consts = &self.ws.consts;
@@ -1012,11 +1043,44 @@ impl Simulation {
             .filter_map(|(k, p)| p.map(|_| k))
             .collect();
         if yielded.is_empty() {
-            return Changed::Nothing;
+            return false;
         }
         let n = self.elements.len();
-        // With few yielding elements only their pairs are visited.
-        let near = (yielded.len() * FEW < n).then(|| self.pairs_of(&yielded));
+        // The elements with a pair to a yielded one.
+        let (start, inc) = (&self.ws.inc_start[..], &self.ws.inc[..]);
+        let other = |c: u32| {
+            let q = (c >> 1) as usize;
+            if c & 1 == 1 {
+                self.pairs.i[q] as usize
+            } else {
+                self.pairs.j[q] as usize
+            }
+        };
+        let mut near = std::mem::take(&mut self.ws.near);
+        near.clear();
+        near.resize(n, false);
+        for &k in &yielded {
+            for &c in &inc[start[k] as usize..start[k + 1] as usize] {
+                near[other(c)] = true;
+            }
+        }
+        // With few yielding elements only their pairs are visited: each
+        // pair once, from its yielded element of lower index.
+        let few: Option<Vec<usize>> = (yielded.len() * FEW < n).then(|| {
+            let plastic = &self.ws.plastic;
+            (yielded.iter())
+                .flat_map(|&k| {
+                    inc[start[k] as usize..start[k + 1] as usize]
+                        .iter()
+                        .filter(move |&&c| {
+                            let o = other(c);
+                            plastic[o].is_none() || o > k
+                        })
+                        .map(|&c| (c >> 1) as usize)
+                })
+                .collect()
+        });
+        self.ws.near = near;
         let bond_means: Vec<f64> = (0..n).map(|k| self.bond_mean(k)).collect();
         let plastic = &self.ws.plastic;
         let e = &self.elements;
@@ -1055,7 +1119,7 @@ impl Simulation {
             Some(removed)
         };
         let de = &mut self.ws.de;
-        match &near {
+        match &few {
             None => (
                 p.sigma_i.par_iter_mut(),
                 p.sigma_j.par_iter_mut(),
@@ -1082,27 +1146,11 @@ impl Simulation {
             }
         }
         self.energy.plastic += det_sum(de);
-        match near {
-            None => {
-                de.iter_mut().for_each(|v| *v = 0.0);
-                Changed::All
-            }
-            Some(ks) => {
-                ks.iter().for_each(|&k| de[k] = 0.0);
-                // The yielded elements and their neighbours.
-                let mut touched: Vec<usize> = ks
-                    .iter()
-                    .flat_map(|&k| [p.i[k] as usize, p.j[k] as usize])
-                    .collect();
-                touched.sort_unstable();
-                touched.dedup();
-                if touched.len() * 2 < n {
-                    Changed::Elements(touched)
-                } else {
-                    Changed::All
-                }
-            }
+        match few {
+            None => de.iter_mut().for_each(|v| *v = 0.0),
+            Some(ks) => ks.iter().for_each(|&k| de[k] = 0.0),
         }
+        true
     }
 
     /// Drucker–Prager fracture of bonded pairs (F24, F25) on the element
