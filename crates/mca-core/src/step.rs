@@ -138,7 +138,7 @@ pub struct Workspace {
     de_break: Vec<f64>,
 
     /// Per-element result of the plastic return: (M, σ'_mean, σ*_mean), or
-    /// None if the element stayed elastic.
+    /// None if the element stayed elastic (empty without plasticity).
     plastic: Vec<Option<(f64, f64, f64)>>,
     /// 1 / (G_i q⁰_ji + G_j q⁰_ij) per pair, the denominator of the splits.
     inv_den: Vec<f64>,
@@ -202,7 +202,11 @@ impl Workspace {
         self.de = sized(self.has_plasticity);
         self.de_fric = sized(contacts);
         self.de_break = sized(breaking);
-        self.plastic = vec![None; n];
+        self.plastic = if self.has_plasticity {
+            vec![None; n]
+        } else {
+            Vec::new()
+        };
 
         self.inv_den = (0..np)
             .map(|p| {

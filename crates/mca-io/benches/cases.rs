@@ -1,7 +1,8 @@
 //! Element-steps per second of the four stored benchmark scenarios
 //! (`benches/scenarios/`): (a) the elastic law, (b) plasticity and fracture,
-//! (c) the full kinetic law, (d) a fragmenting specimen with many contacts;
-//! each as an fcc box of about 10⁴, 10⁵ and 10⁶ elements, on 1 and 2
+//! (c) the full kinetic law, (d) a fragmenting specimen with many contacts,
+//! each as an fcc box, and (e) case (c) on a 2D plane-strain plate of a
+//! hexagonal packing; each of about 10⁴, 10⁵ and 10⁶ elements, on 1 and 2
 //! threads. One step per iteration. After each case the time of each stage
 //! of the step is printed per element-step.
 //!
@@ -17,12 +18,14 @@ use rand_chacha::ChaCha8Rng;
 use std::path::Path;
 
 /// Case, scenario file, amplitude of the random velocity field [m/s],
-/// steps run before timing (so that a fragmenting specimen has fragmented).
-const CASES: [(&str, &str, f64, usize); 4] = [
-    ("elastic", "elastic.toml", 0.5, 0),
-    ("plastic-fracture", "plastic-fracture.toml", 0.5, 0),
-    ("kinetic", "kinetic.toml", 0.5, 0),
-    ("fragmenting", "fragmenting.toml", 2.0, 40),
+/// steps run before timing (so that a fragmenting specimen has fragmented),
+/// and whether it is a 2D plate.
+const CASES: [(&str, &str, f64, usize, bool); 5] = [
+    ("elastic", "elastic.toml", 0.5, 0, false),
+    ("plastic-fracture", "plastic-fracture.toml", 0.5, 0, false),
+    ("kinetic", "kinetic.toml", 0.5, 0, false),
+    ("fragmenting", "fragmenting.toml", 2.0, 40, false),
+    ("plate", "plate.toml", 0.5, 0, true),
 ];
 
 fn list(var: &str, default: &str) -> Vec<String> {
@@ -34,13 +37,18 @@ fn list(var: &str, default: &str) -> Vec<String> {
         .collect()
 }
 
-/// The scenario of a case at about `n` elements, with the velocity field.
-fn build(file: &str, n: f64, amplitude: f64, warm: usize) -> Simulation {
+/// The scenario of a case at about `n` elements, with the velocity field
+/// (in the plane for a plate).
+fn build(file: &str, n: f64, amplitude: f64, warm: usize, plate: bool) -> Simulation {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("benches/scenarios")
         .join(file);
-    // An fcc box holds √2 elements per d³.
-    let across = (n / 2f64.sqrt()).cbrt().round();
+    // An fcc box holds √2 elements per d³; a hexagonal plate 2/√3 per d².
+    let across = if plate {
+        (n * 3f64.sqrt() / 2.0).sqrt().round()
+    } else {
+        (n / 2f64.sqrt()).cbrt().round()
+    };
     let options = mca_io::build::Options {
         resolution: Some(across),
         allow_large_memory: true,
@@ -58,6 +66,9 @@ fn build(file: &str, n: f64, amplitude: f64, warm: usize) -> Simulation {
                 rng.gen_range(-1.0..1.0),
                 rng.gen_range(-1.0..1.0),
             );
+        if plate {
+            v.z = 0.0;
+        }
     }
     for _ in 0..warm.max(1) {
         sim.step();
@@ -73,14 +84,14 @@ fn cases(c: &mut Criterion) {
         .collect();
     let wanted = list(
         "MCA_BENCH_CASES",
-        "elastic,plastic-fracture,kinetic,fragmenting",
+        "elastic,plastic-fracture,kinetic,fragmenting,plate",
     );
-    for (name, file, amplitude, warm) in CASES {
+    for (name, file, amplitude, warm, plate) in CASES {
         if !wanted.iter().any(|w| w == name) {
             continue;
         }
         for &n in &sizes {
-            let start = build(file, n, amplitude, warm);
+            let start = build(file, n, amplitude, warm, plate);
             let elements = start.elements.len();
             let mut group = c.benchmark_group(format!("{name}_{n:.0e}"));
             group.sample_size(10);
