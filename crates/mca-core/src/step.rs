@@ -1214,6 +1214,17 @@ impl Simulation {
          -> Vec<(usize, f64, f64, f64)> {
             let k0 = c * CHUNK;
             let len = CHUNK.min(state.len() - k0);
+            // The bonds of the chunk (listed without a branch); a chunk of
+            // contacts has nothing to check.
+            let mut bonds = [0u16; CHUNK];
+            let mut m = 0;
+            for (l, st) in state[k0..k0 + len].iter().enumerate() {
+                bonds[m] = l as u16;
+                m += usize::from(*st == PairState::Bonded);
+            }
+            if m == 0 {
+                return Vec::new();
+            }
             let mut psi = [0.0f64; CHUNK];
             for (l, v) in psi[..len].iter_mut().enumerate() {
                 if let Some(f) = frac_of(k0 + l) {
@@ -1230,11 +1241,9 @@ impl Simulation {
                 (&mut seq[..len], &mut mean[..len]),
             );
             let mut found = Vec::new();
-            for l in 0..len {
+            for &l in &bonds[..m] {
+                let l = l as usize;
                 let k = k0 + l;
-                if state[k] != PairState::Bonded {
-                    continue;
-                }
                 let Some(f) = frac_of(k) else {
                     continue;
                 };
