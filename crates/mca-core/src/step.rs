@@ -156,6 +156,9 @@ pub struct Workspace {
     /// Per element: whether it has a pair with an element that yielded in
     /// this step's plastic return.
     near: Vec<bool>,
+    /// [`FEW`] unless set (tests set 0 and `usize::MAX` to take one way or
+    /// the other always).
+    few: Option<usize>,
 }
 
 impl Workspace {
@@ -1070,20 +1073,21 @@ impl Simulation {
         }
         // With few yielding elements only their pairs are visited: each
         // pair once, from its yielded element of lower index.
-        let few: Option<Vec<usize>> = (yielded.len() * FEW < n).then(|| {
-            let plastic = &self.ws.plastic;
-            (yielded.iter())
-                .flat_map(|&k| {
-                    inc[start[k] as usize..start[k + 1] as usize]
-                        .iter()
-                        .filter(move |&&c| {
-                            let o = other(c);
-                            plastic[o].is_none() || o > k
-                        })
-                        .map(|&c| (c >> 1) as usize)
-                })
-                .collect()
-        });
+        let few: Option<Vec<usize>> =
+            (yielded.len().saturating_mul(self.ws.few.unwrap_or(FEW)) < n).then(|| {
+                let plastic = &self.ws.plastic;
+                (yielded.iter())
+                    .flat_map(|&k| {
+                        inc[start[k] as usize..start[k + 1] as usize]
+                            .iter()
+                            .filter(move |&&c| {
+                                let o = other(c);
+                                plastic[o].is_none() || o > k
+                            })
+                            .map(|&c| (c >> 1) as usize)
+                    })
+                    .collect()
+            });
         self.ws.near = near;
         let bond_means: Vec<f64> = (0..n).map(|k| self.bond_mean(k)).collect();
         let plastic = &self.ws.plastic;
@@ -1417,5 +1421,148 @@ impl Simulation {
         out.sort_unstable();
         out.dedup();
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fracture::DruckerPrager;
+    use crate::plasticity::{Hardening, Nikolaevsky};
+    use crate::{Lattice, Shape, Specimen, SpecimenSpec};
+
+    /// A jittered box of a plastic, brittle rock with contact search.
+    fn rock() -> Simulation {
+        let d = 1e-3;
+        let spec = Specimen::build(&SpecimenSpec {
+            lattice: Lattice::Fcc,
+            element_size: d,
+            shape: Shape::Box {
+                size: DVec3::new(12.0 * d, 9.0 * d, 9.0 * d),
+            },
+            jitter: 0.05,
+            seed: 11,
+            periodic: [false; 3],
+        })
+        .unwrap();
+        let mat = Material {
+            name: "rock".into(),
+            density: 2500.0,
+            youngs_modulus: 30e9,
+            poisson_ratio: 0.25,
+            plasticity: Some(Nikolaevsky {
+                yield_stress: 15e6,
+                alpha: 0.2,
+                dilatancy: 0.1,
+                hardening: Hardening::Linear { modulus: 0.0 },
+            }),
+            fracture: Some(DruckerPrager {
+                compressive_strength: 60e6,
+                tensile_strength: 6e6,
+                weibull_modulus: Some(6.0),
+                seed: 3,
+            }),
+            friction: 0.4,
+            kinetics: None,
+        };
+        let n = spec.positions.len();
+        let mut s = Simulation::new(&spec, vec![mat], vec![0; n], 0.15).unwrap();
+        s.contact_detection = true;
+        s.refresh();
+        s
+    }
+
+    /// 240 steps: a few kicked elements first, then a velocity field over
+    /// the whole box; `check` after each step.
+    fn drive(s: &mut Simulation, mut check: impl FnMut(&mut Simulation)) {
+        let n = s.elements.len();
+        for step in 0..240 {
+            if step % 40 == 0 {
+                let k = (step * 37) % n;
+                s.elements.vel[k] += DVec3::new(3.0, -2.0, 1.5) * (1.0 + step as f64 / 40.0);
+            }
+            if step == 120 {
+                for (k, v) in s.elements.vel.iter_mut().enumerate() {
+                    let x = k as f64;
+                    *v += 3.0 * DVec3::new((0.37 * x).sin(), (0.91 * x).cos(), (0.53 * x).sin());
+                }
+            }
+            s.step();
+            check(s);
+        }
+    }
+
+    fn bits<'a>(v: impl IntoIterator<Item = &'a f64>) -> Vec<u64> {
+        v.into_iter().map(|x| x.to_bits()).collect()
+    }
+
+    fn vec_bits(v: &[DVec3]) -> Vec<u64> {
+        bits(&v.iter().flat_map(|x| x.to_array()).collect::<Vec<_>>())
+    }
+
+    /// The gathers after a plastic return (the yielded elements in full,
+    /// their neighbours' forces only) and after fracture (the changed
+    /// pairs' elements) leave every element as a full gather of its pairs
+    /// would: same bits, step after step, with few and with many elements
+    /// yielding.
+    #[test]
+    fn partial_regathers_match_a_full_gather() {
+        let mut s = rock();
+        let n = s.elements.len();
+        let (mut few, mut many) = (0, 0);
+        drive(&mut s, |s| {
+            let step = s.steps;
+            let yielded = s.ws.plastic.iter().filter(|p| p.is_some()).count();
+            if yielded > 0 && yielded * FEW < n {
+                few += 1;
+            } else if yielded * FEW >= n {
+                many += 1;
+            }
+            let e = &s.elements;
+            let stress: Vec<f64> = e.stress.iter().flat_map(|x| x.0).collect();
+            let before = (
+                bits(&stress),
+                vec_bits(&e.force),
+                vec_bits(&e.torque),
+                bits(&e.bond_trace),
+            );
+            let all: Vec<usize> = (0..n).collect();
+            s.gather_stress_force(Gather::Fracture(&all));
+            let e = &s.elements;
+            let stress: Vec<f64> = e.stress.iter().flat_map(|x| x.0).collect();
+            assert_eq!(before.0, bits(&stress), "stress, step {step}");
+            assert_eq!(before.1, vec_bits(&e.force), "force, step {step}");
+            assert_eq!(before.2, vec_bits(&e.torque), "torque, step {step}");
+            assert_eq!(before.3, bits(&e.bond_trace), "bonded trace, step {step}");
+        });
+        assert!(
+            few > 0 && many > 0,
+            "steps with few yielded: {few}, with many: {many}"
+        );
+        assert!(s.broken_pairs > 0, "no bond broke");
+    }
+
+    /// A plastic return that visits only the yielded elements' pairs gives
+    /// the run that visiting every pair gives.
+    #[test]
+    fn visiting_only_the_yielded_pairs_changes_nothing() {
+        let runs: Vec<Vec<u64>> = [0, usize::MAX]
+            .into_iter()
+            .map(|few| {
+                let mut s = rock();
+                s.ws.few = Some(few);
+                drive(&mut s, |_| {});
+                assert!(s.elements.plastic_strain.iter().any(|&e| e > 0.0));
+                let (e, p) = (&s.elements, &s.pairs);
+                let mut out = vec_bits(&e.pos);
+                out.extend(vec_bits(&e.vel));
+                out.extend(vec_bits(&p.tau_i));
+                out.extend(vec_bits(&p.tau_j));
+                out.extend(bits(p.sigma_i.iter().chain(&p.sigma_j)));
+                out.extend(bits(&[s.energy.plastic]));
+                out
+            })
+            .collect();
+        assert_eq!(runs[0], runs[1]);
     }
 }
