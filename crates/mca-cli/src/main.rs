@@ -451,6 +451,7 @@ static TIMINGS: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::n
 fn print_timings(t: &mca_io::job::Timings, elements: usize) {
     let wall = t.wall.max(1e-12);
     let per = (t.steps as f64 * elements as f64).max(1.0);
+    eprintln!("step kernels: {}", mca_core::kernels::simd_level().name());
     eprintln!(
         "timings ({} steps of {elements} elements in {:.2} s):",
         t.steps, t.wall
