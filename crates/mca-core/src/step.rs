@@ -15,9 +15,10 @@
 //! 5. **normal predictor**: the normal split (F11) with that increment;
 //! 6. **mean corrector**: the Love mean of the trial stresses gives the
 //!    corrected Δσ_mean (F13c);
-//! 7. **normal corrector**: the normal split redone; pair tractions;
+//! 7. **normal corrector**: the normal split redone, and the contact law;
 //! 8. **element stresses, forces and torques**: Love average (F14), pair
-//!    forces (F15) and torques (F16) gathered through the incidence lists;
+//!    forces (F15) and torques (F16) gathered through the incidence lists,
+//!    with the tractions σ n + τ worked out from the pair stresses;
 //!    σ_zz of plane strain;
 //! 9. **kick + loading**: full-step velocities and the drivers at t + Δt.
 //!
@@ -715,7 +716,7 @@ impl Simulation {
 
     /// Stage 7: the final normal split of bonds, the contact law of
     /// unbonded pairs (spec §1.11: compression only, σ̄ = E_c h/r⁰, Coulomb
-    /// cap on the shear), and the pair tractions of both sides.
+    /// cap on the shear), and the K3 cap of breaking pairs.
     fn normal_corrector(&mut self) {
         let mat = &self.elements.material;
         let (bt, plane) = (
