@@ -931,6 +931,15 @@ impl Simulation {
         let consts = &ws.consts[..];
         let e = &mut self.elements;
         let (vol, mat) = (&e.volume[..], &e.material[..]);
+        // In plane strain the motion stays in the plane.
+        let planar = |(mut force, mut torque): (DVec3, DVec3)| {
+            if plane {
+                force.z = 0.0;
+                torque.x = 0.0;
+                torque.y = 0.0;
+            }
+            (force, torque)
+        };
         // Element k's new stress, force, torque and bonded trace, from its
         // stress before (for σ_zz in plane strain); None if none changed.
         #[allow(clippy::type_complexity)]
@@ -941,16 +950,11 @@ impl Simulation {
                 if !near[k] {
                     return None;
                 }
-                let (mut force, mut torque) = kernels::element_forces(&inp, k);
-                if plane {
-                    force.z = 0.0;
-                    torque.x = 0.0;
-                    torque.y = 0.0;
-                }
+                let (force, torque) = planar(kernels::element_forces(&inp, k));
                 return Some((*st, force, torque, bt));
             }
             let sums = kernels::element_sums(&inp, k);
-            let (mut force, mut torque) = (sums.force, sums.torque);
+            let (force, torque) = planar((sums.force, sums.torque));
             let mut sig = sums.love.scale(1.0 / vol[k]);
             if plane {
                 let nu = if elastic_zz {
@@ -960,9 +964,6 @@ impl Simulation {
                 };
                 let tr_old = st.0[0] + st.0[1];
                 sig.0[2] = st.0[2] + nu * (sig.0[0] + sig.0[1] - tr_old);
-                force.z = 0.0;
-                torque.x = 0.0;
-                torque.y = 0.0;
             }
             Some((sig, force, torque, sums.bonded_trace / vol[k]))
         };
