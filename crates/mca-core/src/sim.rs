@@ -8,7 +8,7 @@ use crate::material::{ElasticConstants, Material};
 use crate::math::Sym;
 use crate::specimen::Specimen;
 use crate::state::{BreakEvent, Elements, EnergyBudget, PairState, Pairs};
-use crate::step::Workspace;
+use crate::step::{det_sum_by, Workspace};
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
@@ -333,12 +333,10 @@ impl Simulation {
     /// rotational [J].
     pub fn kinetic_energy(&self) -> f64 {
         let e = &self.elements;
-        let mut s = 0.0;
-        for k in 0..e.len() {
-            s += 0.5 * e.mass[k] * e.vel[k].length_squared()
-                + 0.5 * e.inertia[k] * e.omega[k].length_squared();
-        }
-        s
+        det_sum_by(e.len(), |k| {
+            0.5 * e.mass[k] * e.vel[k].length_squared()
+                + 0.5 * e.inertia[k] * e.omega[k].length_squared()
+        })
     }
 
     /// Elastic energy stored in the pairs [J]: Σ over bonded sides of
@@ -346,11 +344,11 @@ impl Simulation {
     /// e = (σ − D σ_mean)/(2G) of the side's element, and over contacts
     /// ½ S q⁰ (σ²/E_c + |τ|²/(2G)). For a homogeneous strain under the
     /// consistency condition it equals ½ σ:ε times the volume (spec T6).
+    /// Summed in parallel in fixed chunks (the same bits for any number of
+    /// threads), like [`Simulation::kinetic_energy`].
     pub fn elastic_energy(&self) -> f64 {
         let consts = self.constants();
-        (0..self.pairs.len())
-            .map(|k| self.pair_energy(k, &consts))
-            .sum()
+        det_sum_by(self.pairs.len(), |k| self.pair_energy(k, &consts))
     }
 
     /// Mean stress of the bonds of element `k` alone [Pa]: what the

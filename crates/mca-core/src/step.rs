@@ -45,7 +45,18 @@ const MIN_CHUNKS: usize = MIN_LEN / CHUNK;
 /// Sum in fixed chunks, so that the result does not depend on the number of
 /// threads.
 pub fn det_sum(v: &[f64]) -> f64 {
-    let parts: Vec<f64> = v.par_chunks(4096).map(|c| c.iter().sum::<f64>()).collect();
+    det_sum_by(v.len(), |k| v[k])
+}
+
+/// Σ f(k) over k < n in fixed chunks of indices, each summed in order and
+/// the chunks' sums in order, so that the result does not depend on the
+/// number of threads.
+pub fn det_sum_by(n: usize, f: impl Fn(usize) -> f64 + Sync) -> f64 {
+    const SUM_CHUNK: usize = 4096;
+    let parts: Vec<f64> = (0..n.div_ceil(SUM_CHUNK))
+        .into_par_iter()
+        .map(|c| (c * SUM_CHUNK..n.min((c + 1) * SUM_CHUNK)).map(&f).sum())
+        .collect();
     parts.iter().sum()
 }
 

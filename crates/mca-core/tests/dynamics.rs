@@ -165,7 +165,9 @@ fn momentum_of_a_free_specimen_is_conserved() {
 
 #[test]
 fn results_are_bit_identical_for_any_thread_count() {
-    let run = |threads: usize| -> Simulation {
+    // The state after 200 steps, and its kinetic and elastic energies
+    // measured on the same threads.
+    let run = |threads: usize| -> (Simulation, [f64; 2]) {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
@@ -190,10 +192,13 @@ fn results_are_bit_identical_for_any_thread_count() {
             for _ in 0..200 {
                 s.step();
             }
-            s
+            let energies = [s.kinetic_energy(), s.elastic_energy()];
+            (s, energies)
         })
     };
-    let (a, b) = (run(1), run(2));
+    let ((a, ea), (b, eb)) = (run(1), run(2));
+    assert!(a.pairs.len() > 2 * 4096, "{}", a.pairs.len());
+    assert_eq!(ea.map(f64::to_bits), eb.map(f64::to_bits));
     assert!(a.elements.len() > 2 * 1024, "{}", a.elements.len());
     let bits = |s: &Simulation| -> Vec<u64> {
         let e = &s.elements;
