@@ -492,15 +492,26 @@ fn surface_correction(
     report: &mut GeometryReport,
 ) -> Result<(), GeometryError> {
     let n = positions.len();
-    let frames: Vec<(Vec<DVec3>, Vec<DVec3>)> =
-        normals.iter().map(|f| surface_frame(f, dim)).collect();
     let on_surface: Vec<bool> = normals.iter().map(|f| !f.is_empty()).collect();
-    // Distance in bonds from the surface, up to the band.
-    let mut nbr: Vec<Vec<usize>> = vec![Vec::new(); n];
+    // Neighbours, row-compressed.
+    let mut nbr_start = vec![0u32; n + 1];
     for b in bonds.iter() {
-        nbr[b.i as usize].push(b.j as usize);
-        nbr[b.j as usize].push(b.i as usize);
+        nbr_start[b.i as usize + 1] += 1;
+        nbr_start[b.j as usize + 1] += 1;
     }
+    for k in 0..n {
+        nbr_start[k + 1] += nbr_start[k];
+    }
+    let mut fill = nbr_start.clone();
+    let mut nbr = vec![0u32; 2 * bonds.len()];
+    for b in bonds.iter() {
+        for (e, other) in [(b.i, b.j), (b.j, b.i)] {
+            nbr[fill[e as usize] as usize] = other;
+            fill[e as usize] += 1;
+        }
+    }
+    drop(fill);
+    // Distance in bonds from the surface, up to the band.
     let mut depth = vec![usize::MAX; n];
     let mut front: Vec<usize> = (0..n).filter(|&i| on_surface[i]).collect();
     for &i in &front {
@@ -510,35 +521,70 @@ fn surface_correction(
     for level in 1..band_depth {
         let mut next = Vec::new();
         for &i in &front {
-            for &j in &nbr[i] {
-                if depth[j] == usize::MAX {
-                    depth[j] = level;
-                    next.push(j);
+            for &j in &nbr[nbr_start[i] as usize..nbr_start[i + 1] as usize] {
+                if depth[j as usize] == usize::MAX {
+                    depth[j as usize] = level;
+                    next.push(j as usize);
                 }
             }
         }
         front = next;
     }
+    drop((nbr, nbr_start, front));
+    let band = |i: u32| depth[i as usize] < band_depth;
+    // The problem holds only what the correction can touch: the pairs of
+    // the band's elements and both their ends (the "members"); every
+    // other element keeps its areas, and rows without an active pair take
+    // no part in the projection.
+    let sub: Vec<usize> = (0..bonds.len())
+        .filter(|&k| band(bonds[k].i) || band(bonds[k].j))
+        .collect();
+    let mut local = vec![u32::MAX; n];
+    for &k in &sub {
+        local[bonds[k].i as usize] = 0;
+        local[bonds[k].j as usize] = 0;
+    }
+    let members: Vec<usize> = (0..n).filter(|&i| local[i] == 0).collect();
+    for (m, &i) in members.iter().enumerate() {
+        local[i] = m as u32;
+    }
     let w_int = INTERIOR_WEIGHT;
-    let band = |i: usize| depth[i] < band_depth;
-    let ends: Vec<(usize, usize)> = bonds.iter().map(|b| (b.i as usize, b.j as usize)).collect();
-    let bnormals: Vec<DVec3> = bonds.iter().map(|b| b.rvec.normalize()).collect();
-    let areas: Vec<f64> = bonds.iter().map(|b| b.area).collect();
-    let q: Vec<(f64, f64)> = bonds.iter().map(|b| (b.q_i, b.q_j)).collect();
-    let active: Vec<bool> = ends.iter().map(|&(i, j)| band(i) && band(j)).collect();
+    let ends: Vec<(usize, usize)> = sub
+        .iter()
+        .map(|&k| {
+            (
+                local[bonds[k].i as usize] as usize,
+                local[bonds[k].j as usize] as usize,
+            )
+        })
+        .collect();
+    let bnormals: Vec<DVec3> = sub.iter().map(|&k| bonds[k].rvec.normalize()).collect();
+    let areas: Vec<f64> = sub.iter().map(|&k| bonds[k].area).collect();
+    let q: Vec<(f64, f64)> = sub.iter().map(|&k| (bonds[k].q_i, bonds[k].q_j)).collect();
+    let active: Vec<bool> = sub
+        .iter()
+        .map(|&k| band(bonds[k].i) && band(bonds[k].j))
+        .collect();
     let mut weight: Vec<f64> = active.iter().map(|&a| a as u8 as f64).collect();
+    let in_band: Vec<bool> = members.iter().map(|&i| band(i as u32)).collect();
+    let m_surface: Vec<bool> = members.iter().map(|&i| on_surface[i]).collect();
+    let m_positions: Vec<DVec3> = members.iter().map(|&i| positions[i]).collect();
+    let m_volumes: Vec<f64> = members.iter().map(|&i| volumes[i]).collect();
+    // The closure of the elements outside the band does not change.
+    let outside_closure = closure_max_outside(bonds, n, &depth, band_depth, dim);
     let axes = [DVec3::X, DVec3::Y, DVec3::Z];
-    let rows: Vec<ElementRows> = (0..n)
-        .map(|i| {
-            let (nrm, tan) = &frames[i];
+    let rows: Vec<ElementRows> = members
+        .iter()
+        .map(|&i| {
             let mut er = ElementRows::default();
             if on_surface[i] {
+                let (nrm, tan) = surface_frame(&normals[i], dim);
                 er.closure = tan.clone();
                 for (a, &ta) in tan.iter().enumerate() {
                     for &tb in &tan[a..] {
                         er.soft.push(sym_unit(ta, tb, ta == tb));
                     }
-                    for &nc in nrm {
+                    for &nc in &nrm {
                         er.soft.push(sym_unit(nc, ta, false));
                     }
                 }
@@ -588,14 +634,7 @@ fn surface_correction(
         })
         .collect();
     let before = surface_residuals(
-        &rows,
-        &ends,
-        &bnormals,
-        &areas,
-        &areas,
-        &q,
-        volumes,
-        &on_surface,
+        &rows, &ends, &bnormals, &areas, &areas, &q, &m_volumes, &m_surface, &in_band,
     );
     let mut sol;
     let mut rounds = 0;
@@ -607,7 +646,7 @@ fn surface_correction(
             q: &q,
             weight: &weight,
         };
-        sol = match area_projection(&rows, positions, volumes, &pairs, dim) {
+        sol = match area_projection(&rows, &m_positions, &m_volumes, &pairs, dim) {
             Ok(s) => s,
             // A regular interior held exactly can leave the hard rows
             // inconsistent (a staircase outline); hold only its volumes
@@ -641,29 +680,22 @@ fn surface_correction(
         .map(|(s, x)| s * (1.0 + x))
         .collect();
     let after = surface_residuals(
-        &rows,
-        &ends,
-        &bnormals,
-        &new,
-        &areas,
-        &q,
-        volumes,
-        &on_surface,
+        &rows, &ends, &bnormals, &new, &areas, &q, &m_volumes, &m_surface, &in_band,
     );
     let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
-    for (k, b) in bonds.iter_mut().enumerate() {
-        if active[k] {
-            lo = lo.min(1.0 + sol.x[k]);
-            hi = hi.max(1.0 + sol.x[k]);
+    for (l, &k) in sub.iter().enumerate() {
+        if active[l] {
+            lo = lo.min(1.0 + sol.x[l]);
+            hi = hi.max(1.0 + sol.x[l]);
         }
-        b.area = new[k];
+        bonds[k].area = new[l];
     }
     if lo < 0.05 {
         return Err(GeometryError::SurfaceArea { factor: lo });
     }
     report.surface = SurfaceReport {
         elements: on_surface.iter().filter(|&&s| s).count(),
-        closure_max: after.closure_max,
+        closure_max: after.closure_max.max(outside_closure),
         fabric_rms_before: before.fabric_rms,
         fabric_rms: after.fabric_rms,
         fabric_max: after.fabric_max,
@@ -677,6 +709,40 @@ fn surface_correction(
     Ok(())
 }
 
+/// The largest closure |C_i| / Σ S of the elements outside the band of a
+/// surface correction (which it does not change): interior elements, whose
+/// closure is held along every axis.
+fn closure_max_outside(
+    bonds: &[Bond],
+    n: usize,
+    depth: &[usize],
+    band_depth: usize,
+    dim: usize,
+) -> f64 {
+    let mut c = vec![DVec3::ZERO; n];
+    let mut ssum = vec![0.0; n];
+    for b in bonds {
+        let (i, j) = (b.i as usize, b.j as usize);
+        let (nk, s) = (b.rvec.normalize(), b.area);
+        c[i] += s * nk;
+        c[j] -= s * nk;
+        ssum[i] += s;
+        ssum[j] += s;
+    }
+    let axes = [DVec3::X, DVec3::Y, DVec3::Z];
+    (0..n)
+        .filter(|&i| depth[i] >= band_depth && ssum[i] > 0.0)
+        .map(|i| {
+            let cl: f64 = axes[..dim]
+                .iter()
+                .map(|t| t.dot(c[i]).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            cl / ssum[i]
+        })
+        .fold(0.0, f64::max)
+}
+
 struct Residuals {
     closure_max: f64,
     fabric_rms: f64,
@@ -685,9 +751,10 @@ struct Residuals {
 }
 
 /// The residuals of the rows of a surface correction at the given areas:
-/// closure along the kept directions over Σ S, the norm of the soft fabric
-/// rows of surface elements over Ω (rms and max), and the largest change of
-/// an interior element's fabric over Ω, against the carved areas `reference`.
+/// closure along the kept directions over Σ S (of the elements `counted`,
+/// whose pairs are all there), the norm of the soft fabric rows of surface
+/// elements over Ω (rms and max), and the largest change of an interior
+/// element's fabric over Ω, against the carved areas `reference`.
 #[allow(clippy::too_many_arguments)]
 fn surface_residuals(
     rows: &[ElementRows],
@@ -698,6 +765,7 @@ fn surface_residuals(
     q: &[(f64, f64)],
     volumes: &[f64],
     on_surface: &[bool],
+    counted: &[bool],
 ) -> Residuals {
     let n = rows.len();
     let mut c = vec![DVec3::ZERO; n];
@@ -732,7 +800,7 @@ fn surface_residuals(
             .map(|t| t.dot(c[i]).powi(2))
             .sum::<f64>()
             .sqrt();
-        if ssum[i] > 0.0 {
+        if counted[i] && ssum[i] > 0.0 {
             out.closure_max = out.closure_max.max(cl / ssum[i]);
         }
         if on_surface[i] {
