@@ -15,7 +15,7 @@ fn main() {
         .map(|a| a.parse().unwrap())
         .unwrap_or(100_000.0);
     let side = (nel / 2f64.sqrt()).cbrt() * d;
-    let spec = Specimen::build(&SpecimenSpec {
+    let mut spec = Specimen::build(&SpecimenSpec {
         lattice: Lattice::Fcc,
         element_size: d,
         shape: Shape::Box {
@@ -37,7 +37,7 @@ fn main() {
         kinetics: None,
     };
     let n = spec.positions.len();
-    let mut sim = Simulation::new(&spec, vec![mat], vec![0; n], 0.15).unwrap();
+    let mut sim = Simulation::from_specimen(&mut spec, vec![mat], vec![0; n], 0.15).unwrap();
     for (k, v) in sim.elements.vel.iter_mut().enumerate() {
         *v = DVec3::new((k as f64 * 0.37).sin(), (k as f64 * 0.91).cos(), 0.0) * 0.1;
     }

@@ -159,6 +159,30 @@ impl Simulation {
         material_of: Vec<u16>,
         time_step_factor: f64,
     ) -> Result<Simulation, SimError> {
+        let bonds = std::borrow::Cow::Borrowed(&specimen.bonds[..]);
+        Self::assemble(specimen, bonds, materials, material_of, time_step_factor)
+    }
+
+    /// [`Simulation::new`], taking the specimen's bonds (it is left
+    /// without them), which are freed as soon as the pairs hold them: a
+    /// lower peak of memory for a large specimen.
+    pub fn from_specimen(
+        specimen: &mut Specimen,
+        materials: Vec<Material>,
+        material_of: Vec<u16>,
+        time_step_factor: f64,
+    ) -> Result<Simulation, SimError> {
+        let bonds = std::borrow::Cow::Owned(std::mem::take(&mut specimen.bonds));
+        Self::assemble(specimen, bonds, materials, material_of, time_step_factor)
+    }
+
+    fn assemble(
+        specimen: &Specimen,
+        bonds: std::borrow::Cow<[crate::specimen::Bond]>,
+        materials: Vec<Material>,
+        material_of: Vec<u16>,
+        time_step_factor: f64,
+    ) -> Result<Simulation, SimError> {
         let dimension = if specimen.spec.lattice.dimension() == 2 {
             Dimension::PlaneStrain
         } else {
@@ -212,11 +236,12 @@ impl Simulation {
             el.inertia[k] = jf * m * d * d;
         }
         let mut pairs = Pairs::default();
-        for b in &specimen.bonds {
+        for b in bonds.iter() {
             pairs.push_bond(b.i, b.j, b.image, b.area, b.q_i, b.q_j, b.rvec);
             el.bonds0[b.i as usize] += 1;
             el.bonds0[b.j as usize] += 1;
         }
+        drop(bonds);
         // Scatter of pair strengths, one draw per pair in pair order.
         for (m, mat) in materials.iter().enumerate() {
             if let Some(f) = &mat.fracture {

@@ -859,12 +859,12 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
             None
         }
     };
-    let Some(specimen) = specimen else {
+    let Some(mut specimen) = specimen else {
         return Err(c.finish(file).unwrap_err());
     };
     let n = specimen.positions.len();
-    let sim = Simulation::new(
-        &specimen,
+    let sim = Simulation::from_specimen(
+        &mut specimen,
         vec![material.clone()],
         vec![0; n],
         kappa.min(limit),
