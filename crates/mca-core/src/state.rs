@@ -171,7 +171,9 @@ pub struct Pairs {
     /// Rings per pair in `window` (1, or the levels of a stress-dependent
     /// incubation law; `window` holds them pair after pair).
     pub window_levels: usize,
-    /// Time of nucleation of a breaking pair [s].
+    /// Time of nucleation of a breaking pair [s]. This and the next two are
+    /// empty until a pair first nucleates with a time of bond breaking, and
+    /// then hold one value per pair.
     pub break_t0: Vec<f64>,
     /// Normal stress at nucleation, max(σ̄, 0) [Pa].
     pub break_s0: Vec<f32>,
@@ -259,8 +261,10 @@ impl Pairs {
             self.chi_prev.push(0.0);
             self.eq_prev.push(0.0);
         }
-        self.break_t0.push(0.0);
-        self.break_s0.push(0.0);
-        self.break_tau0.push(0.0);
+        if !self.break_t0.is_empty() {
+            self.break_t0.push(0.0);
+            self.break_s0.push(0.0);
+            self.break_tau0.push(0.0);
+        }
     }
 }

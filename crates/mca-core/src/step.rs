@@ -1379,6 +1379,11 @@ impl Simulation {
             let (i, j) = (self.pairs.i[k] as usize, self.pairs.j[k] as usize);
             if self.breaking_time(k) > 0.0 {
                 let p = &mut self.pairs;
+                if p.break_t0.is_empty() {
+                    let np = p.len();
+                    (p.break_t0, p.break_s0, p.break_tau0) =
+                        (vec![0.0; np], vec![0.0; np], vec![0.0; np]);
+                }
                 p.state[k] = PairState::Breaking;
                 p.break_t0[k] = t_nuc;
                 p.break_s0[k] = (0.5 * (p.sigma_i[k] + p.sigma_j[k])).max(0.0) as f32;
