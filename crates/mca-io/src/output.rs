@@ -306,25 +306,23 @@ impl Observer for RunWriter {
     }
 }
 
-fn flat3(v: impl Iterator<Item = glam::DVec3>) -> Vec<f64> {
-    v.flat_map(|x| x.to_array()).collect()
-}
-
 /// Elements as points: size, velocity, rotation, spin, displacement, the full
 /// stress tensor, mean and von Mises stress, material.
 pub fn write_elements(path: &Path, sim: &Simulation) -> std::io::Result<()> {
     let e = &sim.elements;
     let n = e.len();
     let points: Vec<[f64; 3]> = e.pos.iter().map(|p| p.to_array()).collect();
-    let vel = flat3((0..n).map(|k| sim.velocity(k)));
-    let rot = flat3(e.rot.iter().copied());
-    let omega = flat3(e.omega.iter().copied());
-    let disp = flat3((0..n).map(|k| e.pos[k] - e.pos0[k]));
-    let stress: Vec<f64> = e.stress.iter().flat_map(|s| s.to_row_major()).collect();
-    let mean: Vec<f64> = e.stress.iter().map(|s| s.mean()).collect();
-    let vm: Vec<f64> = e.stress.iter().map(|s| s.von_mises()).collect();
+    // The fields worked out as they are written, value by value (value c
+    // of a 3-vector field is component c % 3 of element c / 3).
+    let vel = |c: usize| sim.velocity(c / 3)[c % 3];
+    let rot = |c: usize| e.rot[c / 3][c % 3];
+    let omega = |c: usize| e.omega[c / 3][c % 3];
+    let disp = |c: usize| (e.pos[c / 3] - e.pos0[c / 3])[c % 3];
+    let stress = |c: usize| e.stress[c / 9].to_row_major()[c % 9];
+    let mean = |k: usize| e.stress[k].mean();
+    let vm = |k: usize| e.stress[k].von_mises();
     let mat: Vec<i32> = e.material.iter().map(|m| *m as i32).collect();
-    let damage: Vec<f64> = (0..n).map(|k| e.damage(k)).collect();
+    let damage = |k: usize| e.damage(k);
     let fragment: Vec<i32> = mca_core::fragments::label(sim)
         .0
         .iter()
@@ -342,37 +340,37 @@ pub fn write_elements(path: &Path, sim: &Simulation) -> std::io::Result<()> {
             DataArray {
                 name: "velocity_m_per_s",
                 components: 3,
-                data: ArrayData::F64(&vel),
+                data: ArrayData::F64With(3 * n, &vel),
             },
             DataArray {
                 name: "displacement_m",
                 components: 3,
-                data: ArrayData::F64(&disp),
+                data: ArrayData::F64With(3 * n, &disp),
             },
             DataArray {
                 name: "rotation_rad",
                 components: 3,
-                data: ArrayData::F64(&rot),
+                data: ArrayData::F64With(3 * n, &rot),
             },
             DataArray {
                 name: "angular_velocity_rad_per_s",
                 components: 3,
-                data: ArrayData::F64(&omega),
+                data: ArrayData::F64With(3 * n, &omega),
             },
             DataArray {
                 name: "stress_pa",
                 components: 9,
-                data: ArrayData::F64(&stress),
+                data: ArrayData::F64With(9 * n, &stress),
             },
             DataArray {
                 name: "mean_stress_pa",
                 components: 1,
-                data: ArrayData::F64(&mean),
+                data: ArrayData::F64With(n, &mean),
             },
             DataArray {
                 name: "von_mises_stress_pa",
                 components: 1,
-                data: ArrayData::F64(&vm),
+                data: ArrayData::F64With(n, &vm),
             },
             DataArray {
                 name: "material",
@@ -382,7 +380,7 @@ pub fn write_elements(path: &Path, sim: &Simulation) -> std::io::Result<()> {
             DataArray {
                 name: "damage",
                 components: 1,
-                data: ArrayData::F64(&damage),
+                data: ArrayData::F64With(n, &damage),
             },
             DataArray {
                 name: "plastic_strain",
@@ -407,39 +405,36 @@ pub fn write_pairs(path: &Path, sim: &Simulation) -> std::io::Result<()> {
     let e = &sim.elements;
     let p = &sim.pairs;
     let points: Vec<[f64; 3]> = e.pos.iter().map(|x| x.to_array()).collect();
-    let lines: Vec<[u32; 2]> = (0..p.len()).map(|k| [p.i[k], p.j[k]]).collect();
-    let normal: Vec<f64> = (0..p.len())
-        .map(|k| 0.5 * (p.sigma_i[k] + p.sigma_j[k]))
-        .collect();
-    let shear: Vec<f64> = (0..p.len())
-        .map(|k| (0.5 * (p.tau_i[k] + p.tau_j[k])).length())
-        .collect();
-    let state: Vec<u8> = p.state.iter().map(|s| *s as u8).collect();
-    let periodic: Vec<u8> = p.image.iter().map(|im| (*im != [0, 0, 0]) as u8).collect();
+    // The fields worked out as they are written.
+    let normal = |k: usize| 0.5 * (p.sigma_i[k] + p.sigma_j[k]);
+    let shear = |k: usize| (0.5 * (p.tau_i[k] + p.tau_j[k])).length();
+    let state = |k: usize| p.state[k] as u8;
+    let periodic = |k: usize| (p.image[k] != [0, 0, 0]) as u8;
+    let np = p.len();
     let piece = Piece {
         points: &points,
-        cells: Cells::Lines(&lines),
+        cells: Cells::LinesBetween(&p.i, &p.j),
         point_data: vec![],
         cell_data: vec![
             DataArray {
                 name: "normal_stress_pa",
                 components: 1,
-                data: ArrayData::F64(&normal),
+                data: ArrayData::F64With(np, &normal),
             },
             DataArray {
                 name: "shear_stress_pa",
                 components: 1,
-                data: ArrayData::F64(&shear),
+                data: ArrayData::F64With(np, &shear),
             },
             DataArray {
                 name: "state",
                 components: 1,
-                data: ArrayData::U8(&state),
+                data: ArrayData::U8With(np, &state),
             },
             DataArray {
                 name: "periodic",
                 components: 1,
-                data: ArrayData::U8(&periodic),
+                data: ArrayData::U8With(np, &periodic),
             },
         ],
     };

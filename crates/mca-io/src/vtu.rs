@@ -28,11 +28,12 @@ const VTK_LINE: u8 = 3;
 /// appended data (64 Ki elements: at most 512 KiB of scratch for `f64`).
 const CHUNK_ELEMS: usize = 1 << 16;
 
-/// The values of one data array, borrowed from the caller.
+/// The values of one data array, borrowed from the caller or worked out
+/// value by value as the file is written.
 ///
 /// Values are stored component-interleaved: for a 3-component array the
 /// slice is `[x0, y0, z0, x1, y1, z1, ...]`.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy)]
 pub enum ArrayData<'a> {
     /// 64-bit floats (VTK `Float64`).
     F64(&'a [f64]),
@@ -44,6 +45,17 @@ pub enum ArrayData<'a> {
     U8(&'a [u8]),
     /// Unsigned 32-bit integers (VTK `UInt32`).
     U32(&'a [u32]),
+    /// `len` 64-bit floats, value k worked out by the function when it is
+    /// written (no array of them is held).
+    F64With(usize, &'a (dyn Fn(usize) -> f64 + 'a)),
+    /// `len` unsigned bytes worked out when written, like `F64With`.
+    U8With(usize, &'a (dyn Fn(usize) -> u8 + 'a)),
+}
+
+impl std::fmt::Debug for ArrayData<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}[{}]", self.vtk_type(), self.len())
+    }
 }
 
 impl ArrayData<'_> {
@@ -55,6 +67,7 @@ impl ArrayData<'_> {
             ArrayData::I32(d) => d.len(),
             ArrayData::U8(d) => d.len(),
             ArrayData::U32(d) => d.len(),
+            ArrayData::F64With(n, _) | ArrayData::U8With(n, _) => *n,
         }
     }
 
@@ -66,10 +79,10 @@ impl ArrayData<'_> {
     /// VTK type name used in the `type` attribute.
     fn vtk_type(&self) -> &'static str {
         match self {
-            ArrayData::F64(_) => "Float64",
+            ArrayData::F64(_) | ArrayData::F64With(..) => "Float64",
             ArrayData::F32(_) => "Float32",
             ArrayData::I32(_) => "Int32",
-            ArrayData::U8(_) => "UInt8",
+            ArrayData::U8(_) | ArrayData::U8With(..) => "UInt8",
             ArrayData::U32(_) => "UInt32",
         }
     }
@@ -77,9 +90,9 @@ impl ArrayData<'_> {
     /// Size of one value in bytes.
     fn elem_size(&self) -> usize {
         match self {
-            ArrayData::F64(_) => 8,
+            ArrayData::F64(_) | ArrayData::F64With(..) => 8,
             ArrayData::F32(_) | ArrayData::I32(_) | ArrayData::U32(_) => 4,
-            ArrayData::U8(_) => 1,
+            ArrayData::U8(_) | ArrayData::U8With(..) => 1,
         }
     }
 
@@ -111,6 +124,9 @@ pub enum Cells<'a> {
     Vertices,
     /// VTK_LINE cells, each joining two point indices
     Lines(&'a [[u32; 2]]),
+    /// VTK_LINE cells, line k joining points `from[k]` and `to[k]` (the
+    /// slices have the same length)
+    LinesBetween(&'a [u32], &'a [u32]),
 }
 
 impl Cells<'_> {
@@ -119,6 +135,7 @@ impl Cells<'_> {
         match self {
             Cells::Vertices => n_points,
             Cells::Lines(l) => l.len(),
+            Cells::LinesBetween(from, _) => from.len(),
         }
     }
 
@@ -126,7 +143,7 @@ impl Cells<'_> {
     fn points_per_cell(&self) -> usize {
         match self {
             Cells::Vertices => 1,
-            Cells::Lines(_) => 2,
+            Cells::Lines(_) | Cells::LinesBetween(..) => 2,
         }
     }
 }
@@ -189,15 +206,33 @@ pub fn write_vtu(path: &Path, piece: &Piece) -> io::Result<()> {
                 write_iter(w, &mut scratch, n_points, (0..n_cells).map(|_| VTK_VERTEX))?;
             }
             Cells::Lines(lines) => {
-                let conn = lines.as_flattened().iter().map(|&i| i64::from(i));
-                write_iter(w, &mut scratch, n_conn, conn)?;
-                let offs = (1..=n_cells as i64).map(|c| 2 * c);
-                write_iter(w, &mut scratch, n_cells, offs)?;
-                write_iter(w, &mut scratch, n_cells, (0..n_cells).map(|_| VTK_LINE))?;
+                write_lines(w, &mut scratch, lines.iter().map(|l| (l[0], l[1])))?;
+            }
+            Cells::LinesBetween(from, to) => {
+                write_lines(
+                    w,
+                    &mut scratch,
+                    from.iter().copied().zip(to.iter().copied()),
+                )?;
             }
         }
         w.write_all(b"\n  </AppendedData>\n</VTKFile>\n")
     })
+}
+
+/// The three cell blocks (connectivity, offsets, types) of lines joining
+/// the given point indices.
+fn write_lines(
+    w: &mut dyn Write,
+    scratch: &mut Vec<u8>,
+    ends: impl ExactSizeIterator<Item = (u32, u32)>,
+) -> io::Result<()> {
+    let n_cells = ends.len();
+    let conn = ends.flat_map(|(a, b)| [i64::from(a), i64::from(b)]);
+    write_iter(w, scratch, 2 * n_cells, conn)?;
+    let offs = (1..=n_cells as i64).map(|c| 2 * c);
+    write_iter(w, scratch, n_cells, offs)?;
+    write_iter(w, scratch, n_cells, (0..n_cells).map(|_| VTK_LINE))
 }
 
 /// Check array lengths (always) and line indices (debug builds only).
@@ -225,14 +260,22 @@ fn validate(piece: &Piece) {
             );
         }
     }
-    if let Cells::Lines(lines) = piece.cells {
-        debug_assert!(
-            lines
-                .iter()
-                .all(|l| (l[0] as usize) < n_points && (l[1] as usize) < n_points),
-            "vtu line refers to a point index >= {n_points}"
+    if let Cells::LinesBetween(from, to) = piece.cells {
+        assert_eq!(
+            from.len(),
+            to.len(),
+            "vtu lines: as many end points as start points"
         );
     }
+    let in_range = |a: u32, b: u32| (a as usize) < n_points && (b as usize) < n_points;
+    debug_assert!(
+        match piece.cells {
+            Cells::Vertices => true,
+            Cells::Lines(lines) => lines.iter().all(|l| in_range(l[0], l[1])),
+            Cells::LinesBetween(from, to) => from.iter().zip(to).all(|(&a, &b)| in_range(a, b)),
+        },
+        "vtu line refers to a point index >= {n_points}"
+    );
 }
 
 /// Build the XML part of the file, up to and including the `_` that starts
@@ -346,6 +389,8 @@ fn write_array(w: &mut dyn Write, scratch: &mut Vec<u8>, data: &ArrayData) -> io
         ArrayData::I32(d) => write_slice(w, scratch, d),
         ArrayData::U8(d) => write_slice(w, scratch, d),
         ArrayData::U32(d) => write_slice(w, scratch, d),
+        ArrayData::F64With(n, f) => write_iter(w, scratch, n, (0..n).map(f)),
+        ArrayData::U8With(n, f) => write_iter(w, scratch, n, (0..n).map(f)),
     }
 }
 
@@ -651,6 +696,73 @@ mod tests {
         // Only the final file is left behind.
         let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
         assert_eq!(names.len(), 1);
+    }
+
+    #[test]
+    fn computed_arrays_and_lines_between_write_what_slices_do() {
+        let dir = tempfile::tempdir().unwrap();
+        let points = [[0.0, 0.0, 0.0], [1.5e-3, -2.0, 3.25], [7.0, 8.0, 9.0e10]];
+        let (from, to) = ([0u32, 2, 1], [1u32, 1, 0]);
+        let lines = [[0u32, 1], [2, 1], [1, 0]];
+        let velocity: Vec<f64> = (0..9).map(|c| (c as f64).sin() * 1e-3).collect();
+        let state = [2u8, 0, 1];
+        let speed = |c: usize| (c as f64).sin() * 1e-3;
+        let code = |k: usize| [2u8, 0, 1][k];
+        let write = |name: &str, computed: bool| -> Vec<u8> {
+            let path = dir.path().join(name);
+            let piece = Piece {
+                points: &points,
+                cells: if computed {
+                    Cells::LinesBetween(&from, &to)
+                } else {
+                    Cells::Lines(&lines)
+                },
+                point_data: vec![DataArray {
+                    name: "velocity",
+                    components: 3,
+                    data: if computed {
+                        ArrayData::F64With(9, &speed)
+                    } else {
+                        ArrayData::F64(&velocity)
+                    },
+                }],
+                cell_data: vec![DataArray {
+                    name: "state",
+                    components: 1,
+                    data: if computed {
+                        ArrayData::U8With(3, &code)
+                    } else {
+                        ArrayData::U8(&state)
+                    },
+                }],
+            };
+            write_vtu(&path, &piece).unwrap();
+            std::fs::read(&path).unwrap()
+        };
+        let (slices, computed) = (write("a.vtu", false), write("b.vtu", true));
+        assert_eq!(slices, computed);
+        let p = parse(&computed);
+        assert_eq!(
+            i64s(block(&p.appended, tag(&p, "connectivity").offset)),
+            [0, 1, 2, 1, 1, 0]
+        );
+        assert_eq!(
+            f64s(block(&p.appended, tag(&p, "velocity").offset)),
+            velocity
+        );
+    }
+
+    #[test]
+    #[should_panic(expected = "as many end points as start points")]
+    fn lines_between_of_unequal_lengths_panic() {
+        let dir = tempfile::tempdir().unwrap();
+        let piece = Piece {
+            points: &[[0.0; 3]; 2],
+            cells: Cells::LinesBetween(&[0, 1], &[1]),
+            point_data: vec![],
+            cell_data: vec![],
+        };
+        let _ = write_vtu(&dir.path().join("x.vtu"), &piece);
     }
 
     #[test]
