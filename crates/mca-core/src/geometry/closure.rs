@@ -498,25 +498,49 @@ impl BlockJacobi {
         }
     }
 
+    /// z = M⁻¹ r, block by block (in parallel: each block is solved alone,
+    /// so the result does not depend on the number of threads).
     fn apply(&self, r: &[f64], z: &mut [f64]) {
-        for (&(f, e), l) in self.blocks.iter().zip(&self.factors) {
-            let nb = e - f;
-            let z = &mut z[f..e];
-            z.copy_from_slice(&r[f..e]);
-            for i in 0..nb {
-                let mut v = z[i];
-                for k in 0..i {
-                    v -= l[i * nb + k] * z[k];
-                }
-                z[i] = v / l[i * nb + i];
+        // Groups of consecutive blocks, each with its own part of z.
+        const GROUP: usize = 256;
+        let mut parts = Vec::with_capacity(self.blocks.len().div_ceil(GROUP));
+        let mut rest = z;
+        let mut at = 0;
+        for (g, blocks) in self.blocks.chunks(GROUP).enumerate() {
+            let (f, e) = (blocks[0].0, blocks[blocks.len() - 1].1);
+            let (_, tail) = rest.split_at_mut(f - at);
+            let (part, tail) = tail.split_at_mut(e - f);
+            parts.push((g * GROUP, part));
+            (rest, at) = (tail, e);
+        }
+        parts.into_par_iter().for_each(|(first, part)| {
+            let offset = self.blocks[first].0;
+            let end = (first + GROUP).min(self.blocks.len());
+            for b in first..end {
+                let (f, e) = self.blocks[b];
+                self.solve(b, &r[f..e], &mut part[f - offset..e - offset]);
             }
-            for i in (0..nb).rev() {
-                let mut v = z[i];
-                for k in i + 1..nb {
-                    v -= l[k * nb + i] * z[k];
-                }
-                z[i] = v / l[i * nb + i];
+        });
+    }
+
+    /// Solve block `b` for the right-hand side `r` into `z`.
+    fn solve(&self, b: usize, r: &[f64], z: &mut [f64]) {
+        let l = &self.factors[b];
+        let nb = r.len();
+        z.copy_from_slice(r);
+        for i in 0..nb {
+            let mut v = z[i];
+            for k in 0..i {
+                v -= l[i * nb + k] * z[k];
             }
+            z[i] = v / l[i * nb + i];
+        }
+        for i in (0..nb).rev() {
+            let mut v = z[i];
+            for k in i + 1..nb {
+                v -= l[k * nb + i] * z[k];
+            }
+            z[i] = v / l[i * nb + i];
         }
     }
 }
