@@ -248,6 +248,9 @@ impl Simulation {
                 if let Some(wm) = f.weibull_modulus {
                     use rand::{Rng, SeedableRng};
                     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(f.seed);
+                    if pairs.strength.is_empty() {
+                        pairs.strength = vec![1.0; pairs.len()];
+                    }
                     for k in 0..pairs.len() {
                         let u: f64 = rng.gen();
                         if el.material[pairs.i[k] as usize] as usize == m {

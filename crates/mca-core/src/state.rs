@@ -158,7 +158,8 @@ pub struct Pairs {
     pub tau_i: Vec<DVec3>,
     /// Tangential stress vector, side j [Pa].
     pub tau_j: Vec<DVec3>,
-    /// Strength factor of the pair (Weibull scatter; 1 without scatter).
+    /// Strength factor of the pair (Weibull scatter); empty where no
+    /// material scatters its strengths (a factor of 1).
     pub strength: Vec<f64>,
     /// State of each pair.
     pub state: Vec<PairState>,
@@ -252,7 +253,9 @@ impl Pairs {
         self.sigma_j.push(0.0);
         self.tau_i.push(DVec3::ZERO);
         self.tau_j.push(DVec3::ZERO);
-        self.strength.push(1.0);
+        if !self.strength.is_empty() {
+            self.strength.push(1.0);
+        }
         self.state.push(PairState::Bonded);
         if !self.window.is_empty() {
             for _ in 0..self.window_levels.max(1) {

@@ -1264,7 +1264,11 @@ impl Simulation {
                 let Some(f) = frac_of(k) else {
                     continue;
                 };
-                let (seq, sc) = (seq[l], f.sc * strength[k]);
+                let sc = match strength.get(k) {
+                    Some(s) => f.sc * s,
+                    None => f.sc,
+                };
+                let seq = seq[l];
                 match (win.as_mut(), f.law) {
                     (Some((w, chis, eqs)), Some(law)) => {
                         let e0 = eqs[l] as f64;
