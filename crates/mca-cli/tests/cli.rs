@@ -936,16 +936,16 @@ fn a_run_too_large_for_the_machine_is_refused_before_it_allocates() {
     let Some(total) = mca_io::build::machine_memory() else {
         return;
     };
-    // 2.7e7 elements at about 3 KiB each: more than 80% of any machine
-    // below 95 GiB.
-    if total > 95.0 * 1024.0 * 1024.0 * 1024.0 {
+    // 2.7e7 elements at 2.5 KiB each: more than 80% of any machine below
+    // 80 GiB.
+    if total > 80.0 * 1024.0 * 1024.0 * 1024.0 {
         return;
     }
     let o = mca(&["check", "tests/scenarios/huge.toml"]);
     assert_eq!(o.status.code(), Some(2));
     let err = stderr(&o);
     assert!(
-        err.starts_with("error: tests/scenarios/huge.toml:11: specimen.element_size = \"1 mm\": gives about 2.70e7 elements, which need about 77.2 GiB of memory; this machine has "),
+        err.starts_with("error: tests/scenarios/huge.toml:11: specimen.element_size = \"1 mm\": gives about 2.70e7 elements, which need about 64.4 GiB of memory; this machine has "),
         "{err}"
     );
     assert!(
