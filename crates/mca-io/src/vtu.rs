@@ -704,10 +704,10 @@ mod tests {
         let points = [[0.0, 0.0, 0.0], [1.5e-3, -2.0, 3.25], [7.0, 8.0, 9.0e10]];
         let (from, to) = ([0u32, 2, 1], [1u32, 1, 0]);
         let lines = [[0u32, 1], [2, 1], [1, 0]];
-        let velocity: Vec<f64> = (0..9).map(|c| (c as f64).sin() * 1e-3).collect();
-        let state = [2u8, 0, 1];
         let speed = |c: usize| (c as f64).sin() * 1e-3;
         let code = |k: usize| [2u8, 0, 1][k];
+        let velocity: Vec<f64> = (0..9).map(speed).collect();
+        let state: Vec<u8> = (0..3).map(code).collect();
         let write = |name: &str, computed: bool| -> Vec<u8> {
             let path = dir.path().join(name);
             let piece = Piece {
