@@ -129,8 +129,6 @@ pub struct KinematicsIn<'a> {
     pub q_j: &'a [f64],
     /// Contact areas.
     pub area: &'a [f64],
-    /// Split denominators 1/(G_i q_j + G_j q_i).
-    pub inv_den: &'a [f64],
 }
 
 /// State of the chunk's pairs that the kernel updates in place.
@@ -176,12 +174,7 @@ fn kinematics_loop<const BOOK: bool>(inp: &KinematicsIn, out: KinematicsOut) {
     let len = out.tau_i.len();
     assert!(len <= CHUNK);
     let (pi, pj, img) = (&inp.i[..len], &inp.j[..len], &inp.image[..len]);
-    let (qi, qj, area, inv_den) = (
-        &inp.q_i[..len],
-        &inp.q_j[..len],
-        &inp.area[..len],
-        &inp.inv_den[..len],
-    );
+    let (qi, qj, area) = (&inp.q_i[..len], &inp.q_j[..len], &inp.area[..len]);
     let KinematicsOut {
         tau_i,
         tau_j,
@@ -257,15 +250,7 @@ fn kinematics_loop<const BOOK: bool>(inp: &KinematicsIn, out: KinematicsOut) {
         let rot = (dt / (q_i + q_j)) * (q_i * om_i + q_j * om_j).cross(rmid);
         let du = rnew - rold - rot;
         let dl = du - du.dot(n_new) * n_new;
-        let sp = SideParams {
-            g_i: gi[l],
-            g_j: gj[l],
-            d_i: 0.0,
-            d_j: 0.0,
-            q_i,
-            q_j,
-            inv_den: inv_den[l],
-        };
+        let sp = SideParams::new(gi[l], gj[l], 0.0, 0.0, q_i, q_j);
         // Sides left unequal (by a one-sided plastic correction, or by two
         // moduli) are pulled together by the split; the energy that takes is
         // booked as plastic.
@@ -301,8 +286,6 @@ pub struct NormalIn<'a> {
     pub q_i: &'a [f64],
     /// q⁰_ji.
     pub q_j: &'a [f64],
-    /// Split denominators.
-    pub inv_den: &'a [f64],
     /// Normal stress before the step, side i.
     pub sigma_i: &'a [f64],
     /// Normal stress before the step, side j.
@@ -328,7 +311,7 @@ fn normal_impl(inp: &NormalIn, sigma: &mut [f64], lost: &mut [f64]) {
     let len = sigma.len();
     assert!(len <= CHUNK);
     let (pi, pj) = (&inp.i[..len], &inp.j[..len]);
-    let (qi, qj, inv_den) = (&inp.q_i[..len], &inp.q_j[..len], &inp.inv_den[..len]);
+    let (qi, qj) = (&inp.q_i[..len], &inp.q_j[..len]);
     let (si, sj, dr) = (&inp.sigma_i[..len], &inp.sigma_j[..len], &inp.dr[..len]);
     // Gather both elements' mean increments and constants.
     let mut dmi = [0.0f64; CHUNK];
@@ -356,15 +339,7 @@ fn normal_impl(inp: &NormalIn, sigma: &mut [f64], lost: &mut [f64]) {
             mbj[l] = bond_mean[j];
         }
     }
-    let side = |l: usize| SideParams {
-        g_i: gi[l],
-        g_j: gj[l],
-        d_i: di[l],
-        d_j: dj[l],
-        q_i: qi[l],
-        q_j: qj[l],
-        inv_den: inv_den[l],
-    };
+    let side = |l: usize| SideParams::new(gi[l], gj[l], di[l], dj[l], qi[l], qj[l]);
     for l in 0..len {
         let sp = side(l);
         sigma[l] =

@@ -152,8 +152,6 @@ pub struct Workspace {
     /// Per-element result of the plastic return: (M, σ'_mean, σ*_mean), or
     /// None if the element stayed elastic (empty without plasticity).
     plastic: Vec<Option<(f64, f64, f64)>>,
-    /// 1 / (G_i q⁰_ji + G_j q⁰_ij) per pair, the denominator of the splits.
-    inv_den: Vec<f64>,
     /// Side weights in the volumetric and Love sums, indexed like `inc`:
     /// S q⁰_ij / r⁰ at 2 × pair, S q⁰_ji / r⁰ at 2 × pair + 1.
     w: Vec<f64>,
@@ -223,13 +221,6 @@ impl Workspace {
             Vec::new()
         };
 
-        self.inv_den = (0..np)
-            .map(|p| {
-                let a = &self.consts[el.material[pairs.i[p] as usize] as usize];
-                let b = &self.consts[el.material[pairs.j[p] as usize] as usize];
-                1.0 / (a.g * pairs.q_j[p] + b.g * pairs.q_i[p])
-            })
-            .collect();
         let r0 = |p: usize| pairs.q_i[p] + pairs.q_j[p];
         self.w = (0..np)
             .flat_map(|p| {
@@ -272,24 +263,9 @@ fn bonded_sum(incs: &[u32], state: &[PairState], w: &[f64], value: impl Fn(usize
 }
 
 #[inline(always)]
-fn side_params(
-    consts: &[ElasticConstants],
-    mi: u16,
-    mj: u16,
-    q_i: f64,
-    q_j: f64,
-    inv_den: f64,
-) -> SideParams {
+fn side_params(consts: &[ElasticConstants], mi: u16, mj: u16, q_i: f64, q_j: f64) -> SideParams {
     let (a, b) = (&consts[mi as usize], &consts[mj as usize]);
-    SideParams {
-        g_i: a.g,
-        g_j: b.g,
-        d_i: a.d,
-        d_j: b.d,
-        q_i,
-        q_j,
-        inv_den,
-    }
+    SideParams::new(a.g, b.g, a.d, b.d, q_i, q_j)
 }
 
 impl Simulation {
@@ -620,7 +596,6 @@ impl Simulation {
             q_i: &p.q_i[k0..],
             q_j: &p.q_j[k0..],
             area: &p.area[k0..],
-            inv_den: &ws.inv_den[k0..],
         };
         (
             p.tau_i.par_chunks_mut(CHUNK),
@@ -671,7 +646,7 @@ impl Simulation {
         let mat = &self.elements.material;
         let p = &self.pairs;
         let ws = &mut self.ws;
-        let (dr, dm, consts, inv_den) = (&ws.dr, &ws.dm, &ws.consts, &ws.inv_den);
+        let (dr, dm, consts) = (&ws.dr, &ws.dm, &ws.consts);
         ws.trial
             .par_chunks_mut(CHUNK)
             .with_min_len(MIN_CHUNKS)
@@ -686,7 +661,6 @@ impl Simulation {
                     j: &p.j[k0..],
                     q_i: &p.q_i[k0..],
                     q_j: &p.q_j[k0..],
-                    inv_den: &inv_den[k0..],
                     sigma_i: &p.sigma_i[k0..],
                     sigma_j: &p.sigma_j[k0..],
                     dr: &dr[k0..],
@@ -761,7 +735,7 @@ impl Simulation {
         let np = self.pairs.len();
         let p = &mut self.pairs;
         let ws = &mut self.ws;
-        let (dr, dm, r, consts, inv_den) = (&ws.dr, &ws.dm, &ws.r, &ws.consts, &ws.inv_den);
+        let (dr, dm, r, consts) = (&ws.dr, &ws.dm, &ws.r, &ws.consts);
         let (pi, pj, qi, qj, state, area) = (&p.i, &p.j, &p.q_i, &p.q_j, &p.state, &p.area);
         let (p_t0, p_s0, p_tau0) = (&p.break_t0, &p.break_s0, &p.break_tau0);
         (
@@ -791,7 +765,6 @@ impl Simulation {
                     j: &pj[k0..],
                     q_i: &qi[k0..],
                     q_j: &qj[k0..],
-                    inv_den: &inv_den[k0..],
                     sigma_i: si,
                     sigma_j: sj,
                     dr: &dr[k0..],
@@ -817,7 +790,7 @@ impl Simulation {
                             // K3: the bond law, then its capacity capped by
                             // φ = 1 − (t − t₀)/t_br: σ̄ ≤ φσ₀ (compression
                             // is not capped), |τ̄| ≤ φτ₀ + μ max(−σ̄, 0).
-                            let sp = side_params(consts, mi, mj, qi[k], qj[k], inv_den[k]);
+                            let sp = side_params(consts, mi, mj, qi[k], qj[k]);
                             let t_br = t_break[mi as usize];
                             let phi = (1.0 - (t_end - p_t0[k]) / t_br).clamp(0.0, 1.0);
                             let (mbi, mbj) = (bond_mean(i), bond_mean(j));
@@ -1356,7 +1329,6 @@ impl Simulation {
         let scale = self.ws.r[k] / (1.0 + sig / ec) / r0;
         p.q_i[k] *= scale;
         p.q_j[k] *= scale;
-        self.ws.inv_den[k] = 1.0 / (ci.g * p.q_j[k] + cj.g * p.q_i[k]);
         // The side weights S q/r⁰ as `Workspace::rebuild` computes them, so
         // that a rebuilt workspace (a resumed run) holds the same bits.
         let r0 = p.q_i[k] + p.q_j[k];
