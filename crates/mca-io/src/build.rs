@@ -107,7 +107,7 @@ fn vector(c: &mut Checker, v: &Spanned<Vec<Quantity>>, key: &str, dim: Dim) -> O
 const GIB: f64 = 1024.0 * 1024.0 * 1024.0;
 
 /// Peak memory of a run of `elements` elements [bytes]: 2.5 KiB per
-/// element, over the peaks measured at 10⁶ elements (BENCHMARKS.md: 1.57 KiB
+/// element, over the peaks measured at 10⁶ elements (BENCHMARKS.md: 1.52 KiB
 /// with the elastic law, the build of the packing and frames included;
 /// 2.1 KiB with the full kinetic law) by room for the contacts a search
 /// adds; a stress-dependent incubation time adds `rings` − 1 rings of 36
