@@ -219,3 +219,37 @@ fn results_are_bit_identical_for_any_thread_count() {
     };
     assert_eq!(bits(&a), bits(&b));
 }
+
+#[test]
+fn a_simulation_taking_the_bonds_is_the_one_borrowing_them() {
+    let spec = specimen(
+        Lattice::Fcc,
+        0.05,
+        DVec3::new(8.0 * D, 6.0 * D, 6.0 * D),
+        [false; 3],
+    );
+    let n = spec.positions.len();
+    let mut taken = spec.clone();
+    let mut a = Simulation::new(&spec, vec![material(0.25)], vec![0; n], 0.15).unwrap();
+    let mut b =
+        Simulation::from_specimen(&mut taken, vec![material(0.25)], vec![0; n], 0.15).unwrap();
+    assert!(taken.bonds.is_empty() && !spec.bonds.is_empty());
+    assert_eq!(taken.positions, spec.positions);
+    assert_eq!(b.pairs.len(), spec.bonds.len());
+    for s in [&mut a, &mut b] {
+        for (k, v) in s.elements.vel.iter_mut().enumerate() {
+            *v = DVec3::new((k as f64).sin(), (k as f64).cos(), 0.5) * 0.1;
+        }
+        for _ in 0..20 {
+            s.step();
+        }
+    }
+    let bits = |s: &Simulation| -> Vec<u64> {
+        (s.elements.pos.iter().flat_map(|p| p.to_array()))
+            .chain(s.pairs.area.iter().copied())
+            .chain(s.pairs.sigma_i.iter().copied())
+            .map(f64::to_bits)
+            .collect()
+    };
+    assert_eq!(bits(&a), bits(&b));
+}
