@@ -752,12 +752,16 @@ pub(crate) fn area_projection(
             }
         }
     }
+    // Element-wise updates run in parallel (each value alone, so the same
+    // bits); the dot products stay serial sums.
+    const PAR: usize = 4096;
     let project = |v: &mut [f64]| {
         for u in &null {
             let c = dot(v, u);
-            for (vk, uk) in v.iter_mut().zip(u) {
-                *vk -= c * uk;
-            }
+            v.par_iter_mut()
+                .with_min_len(PAR)
+                .zip(u)
+                .for_each(|(vk, uk)| *vk -= c * uk);
         }
     };
     project(&mut b);
@@ -823,28 +827,35 @@ pub(crate) fn area_projection(
         while it < max_it && rnorm > pass_tol {
             a_t.mul(&p, &mut tmp);
             a.mul(&tmp, &mut ap);
-            for k in 0..m {
-                if soft[k] {
-                    ap[k] += delta * p[k];
-                }
-            }
+            (ap.par_iter_mut().with_min_len(PAR))
+                .zip(&p)
+                .zip(&soft)
+                .for_each(|((a, p), &s)| {
+                    if s {
+                        *a += delta * p;
+                    }
+                });
             project(&mut ap);
             let pap = dot(&p, &ap);
             if pap <= 0.0 {
                 break;
             }
             let alpha = rz / pap;
-            for k in 0..m {
-                y[k] += alpha * p[k];
-                r[k] -= alpha * ap[k];
-            }
+            (y.par_iter_mut().with_min_len(PAR))
+                .zip(&mut r)
+                .zip(&p)
+                .zip(&ap)
+                .for_each(|(((y, r), p), ap)| {
+                    *y += alpha * p;
+                    *r -= alpha * ap;
+                });
             precond.apply(&r, &mut z);
             let rz_new = dot(&r, &z);
             let beta = rz_new / rz;
             rz = rz_new;
-            for k in 0..m {
-                p[k] = z[k] + beta * p[k];
-            }
+            (p.par_iter_mut().with_min_len(PAR))
+                .zip(&z)
+                .for_each(|(p, z)| *p = z + beta * *p);
             rnorm = dot(&r, &r).sqrt();
             it += 1;
             if rnorm < best {
