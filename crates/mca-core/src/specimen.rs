@@ -493,24 +493,16 @@ fn surface_correction(
 ) -> Result<(), GeometryError> {
     let n = positions.len();
     let on_surface: Vec<bool> = normals.iter().map(|f| !f.is_empty()).collect();
-    // Neighbours, row-compressed.
-    let mut nbr_start = vec![0u32; n + 1];
-    for b in bonds.iter() {
-        nbr_start[b.i as usize + 1] += 1;
-        nbr_start[b.j as usize + 1] += 1;
-    }
-    for k in 0..n {
-        nbr_start[k + 1] += nbr_start[k];
-    }
-    let mut fill = nbr_start.clone();
-    let mut nbr = vec![0u32; 2 * bonds.len()];
-    for b in bonds.iter() {
-        for (e, other) in [(b.i, b.j), (b.j, b.i)] {
-            nbr[fill[e as usize] as usize] = other;
-            fill[e as usize] += 1;
+    let (start, inc) = crate::geometry::incidence(n, bonds.len(), |k| (bonds[k].i, bonds[k].j));
+    // The other end of an incidence.
+    let other = |c: u32| {
+        let b = &bonds[(c >> 1) as usize];
+        if c & 1 == 0 {
+            b.j
+        } else {
+            b.i
         }
-    }
-    drop(fill);
+    };
     // Distance in bonds from the surface, up to the band.
     let mut depth = vec![usize::MAX; n];
     let mut front: Vec<usize> = (0..n).filter(|&i| on_surface[i]).collect();
@@ -521,7 +513,8 @@ fn surface_correction(
     for level in 1..band_depth {
         let mut next = Vec::new();
         for &i in &front {
-            for &j in &nbr[nbr_start[i] as usize..nbr_start[i + 1] as usize] {
+            for &c in &inc[start[i] as usize..start[i + 1] as usize] {
+                let j = other(c);
                 if depth[j as usize] == usize::MAX {
                     depth[j as usize] = level;
                     next.push(j as usize);
@@ -530,7 +523,7 @@ fn surface_correction(
         }
         front = next;
     }
-    drop((nbr, nbr_start, front));
+    drop((start, inc, front));
     let band = |i: u32| depth[i as usize] < band_depth;
     // The problem holds only what the correction can touch: the pairs of
     // the band's elements and both their ends (the "members"); every

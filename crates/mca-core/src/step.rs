@@ -179,25 +179,8 @@ impl Workspace {
         self.consts = materials.iter().map(|m| m.elastic()).collect();
         self.has_plasticity = materials.iter().any(|m| m.plasticity.is_some());
         self.has_fracture = materials.iter().any(|m| m.fracture.is_some());
-        let mut count = vec![0u32; n + 1];
-        for p in 0..np {
-            count[pairs.i[p] as usize + 1] += 1;
-            count[pairs.j[p] as usize + 1] += 1;
-        }
-        for k in 0..n {
-            count[k + 1] += count[k];
-        }
-        let mut fill = count.clone();
-        let mut inc = vec![0u32; 2 * np];
-        for p in 0..np {
-            for (side, e) in [(0u32, pairs.i[p]), (1, pairs.j[p])] {
-                let slot = &mut fill[e as usize];
-                inc[*slot as usize] = 2 * p as u32 + side;
-                *slot += 1;
-            }
-        }
-        self.inc_start = count;
-        self.inc = inc;
+        (self.inc_start, self.inc) =
+            crate::geometry::incidence(n, np, |p| (pairs.i[p], pairs.j[p]));
         self.dr = vec![0.0; np];
         self.r = pairs.rvec.iter().map(|v| v.length()).collect();
         self.n = pairs.rvec.iter().map(|v| v.normalize()).collect();
