@@ -434,20 +434,25 @@ fn sums_impl<const LOVE: bool>(inp: &GatherIn, k: usize) -> ElementSums {
         let q = (c >> 1) as usize;
         let side_j = c & 1 == 1;
         let nn = n[q];
-        let t_i = si[q] * nn + taui[q];
-        let t_j = sj[q] * nn + tauj[q];
-        let ts = if side_j { t_j } else { t_i };
-        let s = area[q];
+        let (ti, tj) = (taui[q], tauj[q]);
         // Current contact-point distance times area: w r.
         let qcs = w[c as usize] * r[q];
-        // Force on i is S (σ̄ n + τ̄); on j its opposite.
-        let fp = (0.5 * s) * (t_i + t_j);
+        // Force on i is S (σ̄ n + τ̄) with the sides' means; on j its
+        // opposite. Its torque about either centre is q n × S τ̄ (n × n = 0).
+        let tsum = ti + tj;
+        let fp = (0.5 * area[q]) * ((si[q] + sj[q]) * nn + tsum);
         sums.force += if side_j { -fp } else { fp };
-        sums.torque += (qcs / s) * nn.cross(fp);
+        sums.torque += (0.5 * qcs) * nn.cross(tsum);
         if LOVE {
-            sums.love = sums.love.add(&Sym::sym_outer(nn, ts).scale(qcs));
+            let ts = if side_j {
+                sj[q] * nn + tj
+            } else {
+                si[q] * nn + ti
+            };
+            let love = Sym::sym_outer(qcs * nn, ts);
+            sums.love = sums.love.add(&love);
             if state[q] == PairState::Bonded {
-                sums.bonded_trace += qcs * nn.dot(ts);
+                sums.bonded_trace += love.trace();
             }
         }
     }
