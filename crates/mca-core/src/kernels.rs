@@ -103,6 +103,13 @@ macro_rules! kernel {
     };
 }
 
+/// The unit normal of a pair from its centre vector and length (the only
+/// way it is worked out, so it has the same bits wherever it is needed).
+#[inline(always)]
+pub fn unit(rvec: DVec3, r: f64) -> DVec3 {
+    rvec * (1.0 / r)
+}
+
 /// Inputs of the pair-kinematics kernel for one chunk of pairs.
 pub struct KinematicsIn<'a> {
     /// Element positions.
@@ -143,8 +150,6 @@ pub struct KinematicsOut<'a> {
     pub dr: &'a mut [f64],
     /// Length of the last step, replaced by the new one.
     pub r: &'a mut [f64],
-    /// Unit normal of the last step, replaced by the new one.
-    pub n: &'a mut [DVec3],
     /// Energy of the tangential equalization of unequal sides (added to;
     /// `None` where it is not booked: without plasticity).
     pub de: Option<&'a mut [f64]>,
@@ -181,15 +186,13 @@ fn kinematics_loop<const BOOK: bool>(inp: &KinematicsIn, out: KinematicsOut) {
         rvec,
         dr,
         r,
-        n,
         de,
     } = out;
-    let (tau_j, rvec, dr, r, n) = (
+    let (tau_j, rvec, dr, r) = (
         &mut tau_j[..len],
         &mut rvec[..len],
         &mut dr[..len],
         &mut r[..len],
-        &mut n[..len],
     );
     let de = match de {
         Some(de) => &mut de[..len],
@@ -223,10 +226,9 @@ fn kinematics_loop<const BOOK: bool>(inp: &KinematicsIn, out: KinematicsOut) {
         let om_j = DVec3::new(wj[0][l], wj[1][l], wj[2][l]);
         let rold = rvec[l];
         let r_new = rnew.length();
-        // The length and normal of the last step (the same bits as computed
-        // from `rold`).
-        let (r_old, n_old) = (r[l], n[l]);
-        let n_new = rnew * (1.0 / r_new);
+        // The length and normal of the last step.
+        let r_old = r[l];
+        let (n_old, n_new) = (unit(rold, r_old), unit(rnew, r_new));
         // F7: carry the stored shear with the pair's rotation (one rotation
         // for both sides), then the mean twist about the new normal, then
         // drop any normal residue.
@@ -263,7 +265,6 @@ fn kinematics_loop<const BOOK: bool>(inp: &KinematicsIn, out: KinematicsOut) {
         rvec[l] = rnew;
         dr[l] = r_new - r_old;
         r[l] = r_new;
-        n[l] = n_new;
         if BOOK {
             de[l] += if a != b { lost } else { 0.0 };
         }
@@ -373,8 +374,8 @@ pub struct GatherIn<'a> {
     pub w: &'a [f64],
     /// Contact areas.
     pub area: &'a [f64],
-    /// Current unit normals.
-    pub n: &'a [DVec3],
+    /// Current centre-to-centre vectors.
+    pub rvec: &'a [DVec3],
     /// Current lengths.
     pub r: &'a [f64],
     /// Normal stress, side i.
@@ -426,14 +427,14 @@ pub fn element_forces(inp: &GatherIn, k: usize) -> (DVec3, DVec3) {
 #[inline(always)]
 fn sums_impl<const LOVE: bool>(inp: &GatherIn, k: usize) -> ElementSums {
     let np = inp.area.len();
-    let (w, n, r, area) = (&inp.w[..2 * np], &inp.n[..np], &inp.r[..np], inp.area);
+    let (w, rvec, r, area) = (&inp.w[..2 * np], &inp.rvec[..np], &inp.r[..np], inp.area);
     let (si, sj) = (&inp.sigma_i[..np], &inp.sigma_j[..np]);
     let (taui, tauj, state) = (&inp.tau_i[..np], &inp.tau_j[..np], &inp.state[..np]);
     let mut sums = ElementSums::default();
     for &c in &inp.inc[inp.inc_start[k] as usize..inp.inc_start[k + 1] as usize] {
         let q = (c >> 1) as usize;
         let side_j = c & 1 == 1;
-        let nn = n[q];
+        let nn = unit(rvec[q], r[q]);
         let (ti, tj) = (taui[q], tauj[q]);
         // Current contact-point distance times area: w r.
         let qcs = w[c as usize] * r[q];

@@ -133,8 +133,6 @@ pub struct Workspace {
     dr: Vec<f64>,
     /// Current distance per pair.
     r: Vec<f64>,
-    /// Current unit normal per pair.
-    n: Vec<DVec3>,
     /// Trial normal stress per pair.
     trial: Vec<f64>,
     /// Mean-stress increment per element.
@@ -183,7 +181,6 @@ impl Workspace {
             crate::geometry::incidence(n, np, |p| (pairs.i[p], pairs.j[p]));
         self.dr = vec![0.0; np];
         self.r = pairs.rvec.iter().map(|v| v.length()).collect();
-        self.n = pairs.rvec.iter().map(|v| v.normalize()).collect();
         self.trial = vec![0.0; np];
         self.dm = vec![0.0; n];
         // The energy buffers only where their law can act.
@@ -586,20 +583,18 @@ impl Simulation {
             p.rvec.par_chunks_mut(CHUNK),
             ws.dr.par_chunks_mut(CHUNK),
             ws.r.par_chunks_mut(CHUNK),
-            ws.n.par_chunks_mut(CHUNK),
             opt_chunks(&mut ws.de, np),
         )
             .into_par_iter()
             .with_min_len(MIN_CHUNKS)
             .enumerate()
-            .for_each(|(c, (tau_i, tau_j, rvec, dr, r, n, de))| {
+            .for_each(|(c, (tau_i, tau_j, rvec, dr, r, de))| {
                 let out = kernels::KinematicsOut {
                     tau_i,
                     tau_j,
                     rvec,
                     dr,
                     r,
-                    n,
                     de,
                 };
                 kernels::pair_kinematics(&inp(c * CHUNK), out);
@@ -887,7 +882,7 @@ impl Simulation {
             inc: &ws.inc,
             w: &ws.w,
             area: &p.area,
-            n: &ws.n,
+            rvec: &p.rvec,
             r: &ws.r,
             sigma_i: &p.sigma_i,
             sigma_j: &p.sigma_j,
