@@ -42,6 +42,9 @@ const MIN_LEN: usize = 1024;
 /// Chunks of pairs per parallel task.
 const MIN_CHUNKS: usize = MIN_LEN / CHUNK;
 
+/// Indices per chunk of the sums that do not depend on the thread count.
+const SUM_CHUNK: usize = 4096;
+
 /// Sum in fixed chunks, so that the result does not depend on the number of
 /// threads.
 pub fn det_sum(v: &[f64]) -> f64 {
@@ -52,10 +55,22 @@ pub fn det_sum(v: &[f64]) -> f64 {
 /// the chunks' sums in order, so that the result does not depend on the
 /// number of threads.
 pub fn det_sum_by(n: usize, f: impl Fn(usize) -> f64 + Sync) -> f64 {
-    const SUM_CHUNK: usize = 4096;
     let parts: Vec<f64> = (0..n.div_ceil(SUM_CHUNK))
         .into_par_iter()
         .map(|c| (c * SUM_CHUNK..n.min((c + 1) * SUM_CHUNK)).map(&f).sum())
+        .collect();
+    parts.iter().sum()
+}
+
+/// [`det_sum`] of a buffer, leaving it zero (in the same pass).
+fn det_sum_clear(v: &mut [f64]) -> f64 {
+    let parts: Vec<f64> = v
+        .par_chunks_mut(SUM_CHUNK)
+        .map(|c| {
+            let s = c.iter().sum();
+            c.fill(0.0);
+            s
+        })
         .collect();
     parts.iter().sum()
 }
@@ -847,19 +862,13 @@ impl Simulation {
         if self.ws.has_plasticity {
             // Equalization of sides (after plastic corrections) and the
             // pass-A tangential equalization share the buffer with friction.
-            let lost = det_sum(&self.ws.de);
-            let fric = det_sum(&self.ws.de_fric);
-            self.energy.plastic += lost;
-            self.energy.friction += fric;
-            self.ws.de.iter_mut().for_each(|v| *v = 0.0);
-            self.ws.de_fric.iter_mut().for_each(|v| *v = 0.0);
+            self.energy.plastic += det_sum_clear(&mut self.ws.de);
+            self.energy.friction += det_sum_clear(&mut self.ws.de_fric);
         } else if self.contacts > 0 {
-            self.energy.friction += det_sum(&self.ws.de_fric);
-            self.ws.de_fric.iter_mut().for_each(|v| *v = 0.0);
+            self.energy.friction += det_sum_clear(&mut self.ws.de_fric);
         }
         if self.breaking > 0 {
-            self.energy.fracture += det_sum(&self.ws.de_break);
-            self.ws.de_break.iter_mut().for_each(|v| *v = 0.0);
+            self.energy.fracture += det_sum_clear(&mut self.ws.de_break);
         }
     }
 
@@ -1117,11 +1126,14 @@ impl Simulation {
                 }
             }
         }
-        self.energy.plastic += det_sum(de);
-        match few {
-            None => de.iter_mut().for_each(|v| *v = 0.0),
-            Some(ks) => ks.iter().for_each(|&k| de[k] = 0.0),
-        }
+        self.energy.plastic += match few {
+            None => det_sum_clear(de),
+            Some(ks) => {
+                let sum = det_sum(de);
+                ks.iter().for_each(|&k| de[k] = 0.0);
+                sum
+            }
+        };
         true
     }
 
