@@ -724,7 +724,7 @@ impl Simulation {
         let bond_means: Option<Vec<f64>> = self
             .ws
             .has_plasticity
-            .then(|| (0..mat.len()).map(bond_mean).collect());
+            .then(|| (0..mat.len()).into_par_iter().map(bond_mean).collect());
         let np = self.pairs.len();
         let p = &mut self.pairs;
         let ws = &mut self.ws;
@@ -1019,7 +1019,7 @@ impl Simulation {
                     *out = Some((r.m, r.mean, old_mean));
                 }
             });
-        let yielded: Vec<usize> = (self.ws.plastic.iter().enumerate())
+        let yielded: Vec<usize> = (self.ws.plastic.par_iter().enumerate())
             .filter_map(|(k, p)| p.map(|_| k))
             .collect();
         if yielded.is_empty() {
@@ -1062,7 +1062,7 @@ impl Simulation {
                     .collect()
             });
         self.ws.near = near;
-        let bond_means: Vec<f64> = (0..n).map(|k| self.bond_mean(k)).collect();
+        let bond_means: Vec<f64> = (0..n).into_par_iter().map(|k| self.bond_mean(k)).collect();
         let plastic = &self.ws.plastic;
         let e = &self.elements;
         let p = &mut self.pairs;
