@@ -107,9 +107,9 @@ fn vector(c: &mut Checker, v: &Spanned<Vec<Quantity>>, key: &str, dim: Dim) -> O
 const GIB: f64 = 1024.0 * 1024.0 * 1024.0;
 
 /// Peak memory of a run of `elements` elements [bytes]: 2.5 KiB per
-/// element, over the peaks measured at 10⁶ elements (BENCHMARKS.md: 1.52 KiB
+/// element, over the peaks measured at 10⁶ elements (BENCHMARKS.md: 1.33 KiB
 /// with the elastic law, the build of the packing and frames included;
-/// 2.1 KiB with the full kinetic law) by room for the contacts a search
+/// 1.8 KiB with the full kinetic law) by room for the contacts a search
 /// adds; a stress-dependent incubation time adds `rings` − 1 rings of 36
 /// bytes per pair (about 7 pairs per element).
 pub fn memory_estimate(elements: f64, rings: usize) -> f64 {
