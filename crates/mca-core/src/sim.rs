@@ -235,24 +235,7 @@ impl Simulation {
             el.mass[k] = m;
             el.inertia[k] = jf * m * d * d;
         }
-        // Each column is allocated at its size, so the bonds and the pairs
-        // are all that is held at the peak of set-up.
-        let nb = bonds.len();
-        let mut pairs = Pairs {
-            i: bonds.iter().map(|b| b.i).collect(),
-            j: bonds.iter().map(|b| b.j).collect(),
-            image: bonds.iter().map(|b| b.image).collect(),
-            area: bonds.iter().map(|b| b.area).collect(),
-            q_i: bonds.iter().map(|b| b.q_i).collect(),
-            q_j: bonds.iter().map(|b| b.q_j).collect(),
-            rvec: bonds.iter().map(|b| b.rvec).collect(),
-            sigma_i: vec![0.0; nb],
-            sigma_j: vec![0.0; nb],
-            tau_i: vec![DVec3::ZERO; nb],
-            tau_j: vec![DVec3::ZERO; nb],
-            state: vec![PairState::Bonded; nb],
-            ..Pairs::default()
-        };
+        let mut pairs = Pairs::from_bonds(&bonds);
         for b in bonds.iter() {
             el.bonds0[b.i as usize] += 1;
             el.bonds0[b.j as usize] += 1;

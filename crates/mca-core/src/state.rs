@@ -230,6 +230,30 @@ impl Pairs {
         filter(&mut self.break_tau0, keep);
     }
 
+    /// The stress-free bonded pairs of `bonds`: the pairs that
+    /// [`Pairs::push_bond`] would make of them one by one, with each column
+    /// allocated once, at its size (the stress columns are zero pages
+    /// until the first step writes them, which keeps the peak of a large
+    /// set-up to the bonds and the pairs' geometry).
+    pub fn from_bonds(bonds: &[crate::specimen::Bond]) -> Pairs {
+        let n = bonds.len();
+        Pairs {
+            i: bonds.iter().map(|b| b.i).collect(),
+            j: bonds.iter().map(|b| b.j).collect(),
+            image: bonds.iter().map(|b| b.image).collect(),
+            area: bonds.iter().map(|b| b.area).collect(),
+            q_i: bonds.iter().map(|b| b.q_i).collect(),
+            q_j: bonds.iter().map(|b| b.q_j).collect(),
+            rvec: bonds.iter().map(|b| b.rvec).collect(),
+            sigma_i: vec![0.0; n],
+            sigma_j: vec![0.0; n],
+            tau_i: vec![DVec3::ZERO; n],
+            tau_j: vec![DVec3::ZERO; n],
+            state: vec![PairState::Bonded; n],
+            ..Pairs::default()
+        }
+    }
+
     /// Append a stress-free bonded pair.
     #[allow(clippy::too_many_arguments)]
     pub fn push_bond(
@@ -269,5 +293,34 @@ impl Pairs {
             self.break_s0.push(0.0);
             self.break_tau0.push(0.0);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::specimen::Bond;
+
+    /// `from_bonds` makes the pairs that pushing the bonds one by one does
+    /// (every column; `Debug` prints each f64 so that it reads back exact).
+    #[test]
+    fn pairs_from_bonds_are_the_pushed_ones() {
+        let bonds: Vec<Bond> = (0..5u32)
+            .map(|k| Bond {
+                i: k,
+                j: k + 1,
+                image: [0, (k % 2) as i8, -1],
+                area: 1e-6 * (k + 1) as f64,
+                q_i: 0.4e-3 + 1e-5 * k as f64,
+                q_j: 0.6e-3,
+                rvec: DVec3::new(1e-3, 0.1e-3 * k as f64, -0.2e-3),
+            })
+            .collect();
+        let mut pushed = Pairs::default();
+        for b in &bonds {
+            pushed.push_bond(b.i, b.j, b.image, b.area, b.q_i, b.q_j, b.rvec);
+        }
+        let all = |p: &Pairs| format!("{p:?}");
+        assert_eq!(all(&Pairs::from_bonds(&bonds)), all(&pushed));
     }
 }
