@@ -1038,29 +1038,44 @@ impl Simulation {
         };
         let mut near = std::mem::take(&mut self.ws.near);
         near.clear();
-        near.resize(n, false);
-        for &k in &yielded {
-            for &c in &inc[start[k] as usize..start[k + 1] as usize] {
-                near[other(c)] = true;
+        let few_yielded = yielded.len().saturating_mul(self.ws.few.unwrap_or(FEW)) < n;
+        if few_yielded {
+            near.resize(n, false);
+            for &k in &yielded {
+                for &c in &inc[start[k] as usize..start[k + 1] as usize] {
+                    near[other(c)] = true;
+                }
             }
+        } else {
+            // Many yielded: each element looks at the other ends of its own
+            // pairs (the same marks, in parallel).
+            let plastic = &self.ws.plastic;
+            (0..n)
+                .into_par_iter()
+                .with_min_len(MIN_LEN)
+                .map(|k| {
+                    inc[start[k] as usize..start[k + 1] as usize]
+                        .iter()
+                        .any(|&c| plastic[other(c)].is_some())
+                })
+                .collect_into_vec(&mut near);
         }
         // With few yielding elements only their pairs are visited: each
         // pair once, from its yielded element of lower index.
-        let few: Option<Vec<usize>> =
-            (yielded.len().saturating_mul(self.ws.few.unwrap_or(FEW)) < n).then(|| {
-                let plastic = &self.ws.plastic;
-                (yielded.iter())
-                    .flat_map(|&k| {
-                        inc[start[k] as usize..start[k + 1] as usize]
-                            .iter()
-                            .filter(move |&&c| {
-                                let o = other(c);
-                                plastic[o].is_none() || o > k
-                            })
-                            .map(|&c| (c >> 1) as usize)
-                    })
-                    .collect()
-            });
+        let few: Option<Vec<usize>> = few_yielded.then(|| {
+            let plastic = &self.ws.plastic;
+            (yielded.iter())
+                .flat_map(|&k| {
+                    inc[start[k] as usize..start[k + 1] as usize]
+                        .iter()
+                        .filter(move |&&c| {
+                            let o = other(c);
+                            plastic[o].is_none() || o > k
+                        })
+                        .map(|&c| (c >> 1) as usize)
+                })
+                .collect()
+        });
         self.ws.near = near;
         let bond_means: Vec<f64> = (0..n).into_par_iter().map(|k| self.bond_mean(k)).collect();
         let plastic = &self.ws.plastic;
