@@ -1038,6 +1038,7 @@ impl Simulation {
         };
         let mut near = std::mem::take(&mut self.ws.near);
         near.clear();
+        let plastic = &self.ws.plastic;
         let few_yielded = yielded.len().saturating_mul(self.ws.few.unwrap_or(FEW)) < n;
         if few_yielded {
             near.resize(n, false);
@@ -1049,7 +1050,6 @@ impl Simulation {
         } else {
             // Many yielded: each element looks at the other ends of its own
             // pairs (the same marks, in parallel).
-            let plastic = &self.ws.plastic;
             (0..n)
                 .into_par_iter()
                 .with_min_len(MIN_LEN)
@@ -1063,7 +1063,6 @@ impl Simulation {
         // With few yielding elements only their pairs are visited: each
         // pair once, from its yielded element of lower index.
         let few: Option<Vec<usize>> = few_yielded.then(|| {
-            let plastic = &self.ws.plastic;
             (yielded.iter())
                 .flat_map(|&k| {
                     inc[start[k] as usize..start[k + 1] as usize]
@@ -1078,7 +1077,6 @@ impl Simulation {
         });
         self.ws.near = near;
         let bond_means: Vec<f64> = (0..n).into_par_iter().map(|k| self.bond_mean(k)).collect();
-        let plastic = &self.ws.plastic;
         let e = &self.elements;
         let p = &mut self.pairs;
         let (pi, pj, qi, qj, area, state) = (&p.i, &p.j, &p.q_i, &p.q_j, &p.area, &p.state);
