@@ -1493,6 +1493,23 @@ mod tests {
         v.into_iter().map(|x| x.to_bits()).collect()
     }
 
+    /// The one-pass clear of an energy buffer books what `det_sum` does,
+    /// bit for bit, on several chunks of sums and a ragged last one, and
+    /// leaves the buffer zero.
+    #[test]
+    fn summing_and_clearing_a_buffer_is_its_det_sum() {
+        let n = 3 * SUM_CHUNK + 17;
+        let mut v: Vec<f64> = (0..n)
+            .map(|k| (k as f64 * 0.37).sin() * 1e-3 / (1.0 + k as f64))
+            .collect();
+        let want = det_sum(&v);
+        // A plain serial sum rounds differently here, so equal bits mean
+        // the same chunks.
+        assert_ne!(v.iter().sum::<f64>().to_bits(), want.to_bits());
+        assert_eq!(det_sum_clear(&mut v).to_bits(), want.to_bits());
+        assert!(v.iter().all(|x| x.to_bits() == 0));
+    }
+
     fn vec_bits(v: &[DVec3]) -> Vec<u64> {
         bits(&v.iter().flat_map(|x| x.to_array()).collect::<Vec<_>>())
     }
