@@ -491,26 +491,40 @@ impl Simulation {
         self.ws
             .cells
             .pairs_within(&e.pos, |i, j| 0.5 * (size[i] + size[j]) + skin, &mut found);
-        // Existing pairs, keyed with i < j.
+        // The existing pair of each found one (the search reports i < j),
+        // looked up in the incidence list of i: a pair whose other end, seen
+        // from i, is j across the same image. Should there be two, the later
+        // one counts. `NONE` where there is none (pair indices fit in u32,
+        // as in the incidence lists).
+        const NONE: u32 = u32::MAX;
         let p = &self.pairs;
-        let key = |i: u32, j: u32, im: [i8; 3]| {
-            if i < j {
-                (i, j, im)
-            } else {
-                (j, i, im.map(|v| -v))
-            }
-        };
-        let mut existing: std::collections::HashMap<(u32, u32, [i8; 3]), usize> =
-            std::collections::HashMap::with_capacity(p.len());
-        for k in 0..p.len() {
-            existing.insert(key(p.i[k], p.j[k], p.image[k]), k);
-        }
+        let (start, inc) = (&self.ws.inc_start, &self.ws.inc);
+        let existing: Vec<u32> = found
+            .par_iter()
+            .with_min_len(MIN_LEN)
+            .map(|&(i, j, im)| {
+                let list = &inc[start[i as usize] as usize..start[i as usize + 1] as usize];
+                list.iter()
+                    .filter_map(|&c| {
+                        let k = (c >> 1) as usize;
+                        let (other, image) = if c & 1 == 0 {
+                            (p.j[k], p.image[k])
+                        } else {
+                            (p.i[k], p.image[k].map(|v| -v))
+                        };
+                        (other == j && image == im).then_some(c >> 1)
+                    })
+                    .max()
+                    .unwrap_or(NONE)
+            })
+            .collect();
         let mut near = vec![false; p.len()];
         let mut new_pairs = Vec::new();
-        for (i, j, im) in found {
-            match existing.get(&(i, j, im)) {
-                Some(&k) => near[k] = true,
-                None => new_pairs.push((i, j, im)),
+        for (f, k) in found.into_iter().zip(existing) {
+            if k == NONE {
+                new_pairs.push(f);
+            } else {
+                near[k as usize] = true;
             }
         }
         let keep: Vec<bool> = (0..p.len())
@@ -1430,6 +1444,11 @@ mod tests {
 
     /// A jittered box of a plastic, brittle rock with contact search.
     fn rock() -> Simulation {
+        rock_in([false; 3])
+    }
+
+    /// [`rock`], periodic along the axes given.
+    fn rock_in(periodic: [bool; 3]) -> Simulation {
         let d = 1e-3;
         let spec = Specimen::build(&SpecimenSpec {
             lattice: Lattice::Fcc,
@@ -1439,7 +1458,7 @@ mod tests {
             },
             jitter: 0.05,
             seed: 11,
-            periodic: [false; 3],
+            periodic,
         })
         .unwrap();
         let mat = Material {
@@ -1554,6 +1573,89 @@ mod tests {
             "steps with few yielded: {few}, with many: {many}"
         );
         assert!(s.broken_pairs > 0, "no bond broke");
+    }
+
+    /// A rebuild of the contact search keeps, unchanged and in order, every
+    /// bond and every pair it finds again; drops the contacts it does not;
+    /// and appends each pair it finds that did not exist, once.
+    /// In a free box and in one periodic along x and y, where pairs
+    /// across the faces differ by their image alone.
+    #[test]
+    fn a_search_rebuild_keeps_found_pairs_and_adds_only_new_ones() {
+        for periodic in [[false; 3], [true, true, false]] {
+            search_rebuild_in(periodic);
+        }
+    }
+
+    fn search_rebuild_in(periodic: [bool; 3]) {
+        let mut s = rock_in(periodic);
+        drive(&mut s, |_| {});
+        let key = |i: u32, j: u32, im: [i8; 3]| {
+            if i < j {
+                (i, j, im)
+            } else {
+                (j, i, im.map(|v| -v))
+            }
+        };
+        let keys = |p: &Pairs| -> Vec<_> {
+            (0..p.len())
+                .map(|k| key(p.i[k], p.j[k], p.image[k]))
+                .collect()
+        };
+        // Move the second element of a contact out of its reach, to just
+        // beyond the element farthest along x, which it had no pair with.
+        let before = s.pairs.clone();
+        let far = (0..before.len())
+            .find(|&k| before.state[k] == PairState::Contact)
+            .expect("the drive leaves contacts");
+        let moved = before.j[far] as usize;
+        let e = &s.elements;
+        let last = (0..e.len())
+            .max_by(|&a, &b| e.pos[a].x.total_cmp(&e.pos[b].x))
+            .unwrap();
+        let to = e.pos[last] + DVec3::new(e.size[last], 0.0, 0.0);
+        s.elements.pos[moved] = to;
+        // What the search finds now.
+        let e = &s.elements;
+        let dmax = e.size.iter().fold(0.0f64, |m, v| m.max(*v));
+        let h = s.cell.h;
+        let period = DVec3::new(h.col(0).x, h.col(1).y, h.col(2).z);
+        let mut cells = crate::geometry::cells::CellList::new();
+        cells.rebuild(&e.pos, dmax + s.skin, s.cell.periodic, period);
+        let mut found = Vec::new();
+        let size = &e.size;
+        cells.pairs_within(
+            &e.pos,
+            |i, j| 0.5 * (size[i] + size[j]) + s.skin,
+            &mut found,
+        );
+        s.pos_at_search.clear();
+        s.update_contacts();
+        let (old, new) = (keys(&before), keys(&s.pairs));
+        let kept: Vec<usize> = (0..before.len())
+            .filter(|&k| before.state[k] == PairState::Bonded || found.contains(&old[k]))
+            .collect();
+        assert!(kept.len() < before.len(), "nothing was dropped");
+        assert!(!kept.contains(&far));
+        for (m, &k) in kept.iter().enumerate() {
+            assert_eq!(new[m], old[k], "pair {m}");
+            assert_eq!(s.pairs.state[m], before.state[k]);
+            assert_eq!(s.pairs.sigma_i[m].to_bits(), before.sigma_i[k].to_bits());
+            assert_eq!(s.pairs.tau_j[m], before.tau_j[k]);
+        }
+        let added: Vec<_> = found.iter().filter(|f| !old.contains(f)).collect();
+        assert!(added
+            .iter()
+            .any(|f| f.0 as usize == moved || f.1 as usize == moved));
+        assert_eq!(new.len(), kept.len() + added.len());
+        for (m, f) in added.iter().enumerate() {
+            assert_eq!(&new[kept.len() + m], *f);
+            assert_eq!(s.pairs.state[kept.len() + m], PairState::Contact);
+        }
+        let mut unique = new.clone();
+        unique.sort_unstable();
+        unique.dedup();
+        assert_eq!(unique.len(), new.len(), "a pair is listed twice");
     }
 
     /// A plastic return that visits only the yielded elements' pairs gives
