@@ -1,15 +1,19 @@
-//! Element-steps per second of the four stored benchmark scenarios
+//! Element-steps per second of the five stored benchmark scenarios
 //! (`benches/scenarios/`): (a) the elastic law, (b) plasticity and fracture,
 //! (c) the full kinetic law, (d) a fragmenting specimen with many contacts,
 //! each as an fcc box, and (e) case (c) on a 2D plane-strain plate of a
 //! hexagonal packing; each of about 10⁴, 10⁵ and 10⁶ elements, on 1 and 2
-//! threads. One step per iteration. After each case the time of each stage
-//! of the step is printed per element-step.
+//! threads. A case starts after its warm-up steps (one for (a), 40 for the
+//! rest, so that elements yield, bonds break or the specimen has
+//! fragmented), and the steps timed are the first 20 from the start, over
+//! and over from a copy of it: every size and thread count times the same
+//! stretch of the run, however many steps the measurement takes. After each
+//! case the time of each stage of the step is printed per element-step.
 //!
 //! `cargo bench -p mca-io --bench cases`; `MCA_BENCH_SIZES=1e4,1e5` picks
 //! the sizes and `MCA_BENCH_CASES=elastic,kinetic` the cases.
 
-use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use criterion::{criterion_group, criterion_main, Criterion, SamplingMode, Throughput};
 use glam::DVec3;
 use mca_core::state::PairState;
 use mca_core::Simulation;
@@ -18,15 +22,26 @@ use rand_chacha::ChaCha8Rng;
 use std::path::Path;
 
 /// Case, scenario file, amplitude of the random velocity field [m/s],
-/// steps run before timing (so that a fragmenting specimen has fragmented),
+/// steps run before timing (so that elements yield and bonds break, or a
+/// fragmenting specimen has fragmented),
 /// and whether it is a 2D plate.
 const CASES: [(&str, &str, f64, usize, bool); 5] = [
     ("elastic", "elastic.toml", 0.5, 0, false),
-    ("plastic-fracture", "plastic-fracture.toml", 0.5, 0, false),
-    ("kinetic", "kinetic.toml", 0.5, 0, false),
+    ("plastic-fracture", "plastic-fracture.toml", 0.5, 40, false),
+    ("kinetic", "kinetic.toml", 0.5, 40, false),
     ("fragmenting", "fragmenting.toml", 2.0, 40, false),
-    ("plate", "plate.toml", 0.5, 0, true),
+    ("plate", "plate.toml", 0.5, 40, true),
 ];
+
+/// Steps after the start that a measurement times, then starts over.
+const WINDOW: u64 = 20;
+
+/// Add the stage times of `sim` since its start to `total`.
+fn add(total: &mut [std::time::Duration], sim: &Simulation) {
+    for (t, d) in total.iter_mut().zip(sim.timers().total) {
+        *t += d;
+    }
+}
 
 fn list(var: &str, default: &str) -> Vec<String> {
     std::env::var(var)
@@ -93,34 +108,60 @@ fn cases(c: &mut Criterion) {
         for &n in &sizes {
             let start = build(file, n, amplitude, warm, plate);
             let elements = start.elements.len();
+            let contacts = start
+                .pairs
+                .state
+                .iter()
+                .filter(|s| **s == PairState::Contact)
+                .count();
             let mut group = c.benchmark_group(format!("{name}_{n:.0e}"));
             group.sample_size(10);
+            // As many iterations in each sample: a step of 10⁶ elements
+            // takes about a second.
+            group.sampling_mode(SamplingMode::Flat);
             group.throughput(Throughput::Elements(elements as u64));
             for threads in [1usize, 2] {
                 let pool = rayon::ThreadPoolBuilder::new()
                     .num_threads(threads)
                     .build()
                     .unwrap();
-                // Both thread counts start from the same state.
-                let mut sim = start.clone();
-                let steps0 = sim.steps;
+                // The steps timed are the first `WINDOW` after the start,
+                // over and over (from a copy of the start, made outside the
+                // timing), so that every size and thread count is measured
+                // in the same physical state.
+                let mut stages = [std::time::Duration::ZERO; mca_core::step::STAGE_NAMES.len()];
+                let mut steps = 0u64;
                 group.bench_function(format!("threads_{threads}"), |b| {
-                    b.iter(|| pool.install(|| sim.step()))
+                    b.iter_custom(|iters| {
+                        let mut timed = std::time::Duration::ZERO;
+                        let mut sim = start.clone();
+                        for k in 0..iters {
+                            if k > 0 && k % WINDOW == 0 {
+                                add(&mut stages, &sim);
+                                sim = start.clone();
+                            }
+                            let t0 = std::time::Instant::now();
+                            pool.install(|| sim.step());
+                            timed += t0.elapsed();
+                        }
+                        add(&mut stages, &sim);
+                        steps += iters;
+                        timed
+                    })
                 });
-                let steps = (sim.steps - steps0).max(1) as f64;
-                let per =
-                    |d: std::time::Duration| d.as_secs_f64() / (steps * elements as f64) * 1e9;
+                let per = |d: std::time::Duration| {
+                    d.as_secs_f64() / (steps.max(1) as f64 * elements as f64) * 1e9
+                };
                 let stages: Vec<String> = mca_core::step::STAGE_NAMES
                     .iter()
-                    .zip(sim.timers().total)
+                    .zip(stages)
                     .filter(|(_, d)| per(*d) >= 0.5)
                     .map(|(s, d)| format!("{s} {:.0}", per(d)))
                     .collect();
-                let count = |st: PairState| sim.pairs.state.iter().filter(|s| **s == st).count();
                 eprintln!(
                     "{name} {elements} elements, {} pairs ({} contacts), {threads} threads, ns per element-step: {}",
-                    sim.pairs.len(),
-                    count(PairState::Contact),
+                    start.pairs.len(),
+                    contacts,
                     stages.join(", ")
                 );
             }
