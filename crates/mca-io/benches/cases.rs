@@ -3,11 +3,13 @@
 //! (c) the full kinetic law, (d) a fragmenting specimen with many contacts,
 //! each as an fcc box, and (e) case (c) on a 2D plane-strain plate of a
 //! hexagonal packing; each of about 10⁴, 10⁵ and 10⁶ elements, on 1 and 2
-//! threads. A case starts after its warm-up steps (one for (a), 40 for the
-//! rest, so that elements yield, bonds break or the specimen has
-//! fragmented), and the steps timed are the first 20 from the start, over
-//! and over from a copy of it: every size and thread count times the same
-//! stretch of the run, however many steps the measurement takes. After each
+//! threads. A case starts after a warm-up of 4 µs of simulated time (one
+//! step for (a)), so that elements yield, bonds break or the specimen has
+//! fragmented, at every size alike: the kinetic times are times, so a step
+//! count would reach less far in a finer box. The steps timed are the first
+//! 20 from the start, over and over from a copy of it: every size and
+//! thread count times the same stretch of the run, however many steps the
+//! measurement takes. After each
 //! case the time of each stage of the step is printed per element-step.
 //!
 //! `cargo bench -p mca-io --bench cases`; `MCA_BENCH_SIZES=1e4,1e5` picks
@@ -22,16 +24,26 @@ use rand_chacha::ChaCha8Rng;
 use std::path::Path;
 
 /// Case, scenario file, amplitude of the random velocity field [m/s],
-/// steps run before timing (so that elements yield and bonds break, or a
-/// fragmenting specimen has fragmented),
-/// and whether it is a 2D plate.
-const CASES: [(&str, &str, f64, usize, bool); 5] = [
-    ("elastic", "elastic.toml", 0.5, 0, false),
-    ("plastic-fracture", "plastic-fracture.toml", 0.5, 40, false),
-    ("kinetic", "kinetic.toml", 0.5, 40, false),
-    ("fragmenting", "fragmenting.toml", 2.0, 40, false),
-    ("plate", "plate.toml", 0.5, 40, true),
+/// simulated time run before timing [s] (at least one step), and whether it
+/// is a 2D plate.
+const CASES: [(&str, &str, f64, f64, bool); 5] = [
+    ("elastic", "elastic.toml", 0.5, 0.0, false),
+    (
+        "plastic-fracture",
+        "plastic-fracture.toml",
+        0.5,
+        WARM,
+        false,
+    ),
+    ("kinetic", "kinetic.toml", 0.5, WARM, false),
+    ("fragmenting", "fragmenting.toml", 2.0, WARM, false),
+    ("plate", "plate.toml", 0.5, WARM, true),
 ];
+
+/// The warm-up of the inelastic cases [s]: twice the time of bond breaking
+/// of (c) and (d), so that the fragmenting specimen's bonds have become
+/// contacts; (c)'s incubation time, 10 µs, is not reached.
+const WARM: f64 = 4e-6;
 
 /// Steps after the start that a measurement times, then starts over.
 const WINDOW: u64 = 20;
@@ -54,7 +66,7 @@ fn list(var: &str, default: &str) -> Vec<String> {
 
 /// The scenario of a case at about `n` elements, with the velocity field
 /// (in the plane for a plate).
-fn build(file: &str, n: f64, amplitude: f64, warm: usize, plate: bool) -> Simulation {
+fn build(file: &str, n: f64, amplitude: f64, warm: f64, plate: bool) -> Simulation {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("benches/scenarios")
         .join(file);
@@ -85,7 +97,8 @@ fn build(file: &str, n: f64, amplitude: f64, warm: usize, plate: bool) -> Simula
             v.z = 0.0;
         }
     }
-    for _ in 0..warm.max(1) {
+    sim.step();
+    while sim.time < warm {
         sim.step();
     }
     sim.reset_timers();
