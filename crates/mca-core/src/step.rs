@@ -1577,9 +1577,9 @@ mod tests {
 
     /// A rebuild of the contact search keeps, unchanged and in order, every
     /// bond and every pair it finds again; drops the contacts it does not;
-    /// and appends each pair it finds that did not exist, once.
-    /// In a free box and in one periodic along x and y, where pairs
-    /// across the faces differ by their image alone.
+    /// and appends each pair it finds that did not exist, once. In a free
+    /// box and in one periodic along x and y, where pairs across the faces
+    /// differ by their image alone.
     #[test]
     fn a_search_rebuild_keeps_found_pairs_and_adds_only_new_ones() {
         for periodic in [[false; 3], [true, true, false]] {

@@ -9,8 +9,8 @@
 //! count would reach less far in a finer box. The steps timed are the first
 //! 20 from the start, over and over from a copy of it: every size and
 //! thread count times the same stretch of the run, however many steps the
-//! measurement takes. After each
-//! case the time of each stage of the step is printed per element-step.
+//! measurement takes. After each case the time of each stage of the step
+//! is printed per element-step.
 //!
 //! `cargo bench -p mca-io --bench cases`; `MCA_BENCH_SIZES=1e4,1e5` picks
 //! the sizes and `MCA_BENCH_CASES=elastic,kinetic` the cases.
