@@ -458,6 +458,26 @@ impl Simulation {
         }
     }
 
+    /// The pairs of elements closer than (d_i + d_j)/2 + skin, each once
+    /// with i < j and its nearest image, sorted by (i, j, image): the cell
+    /// list rebuilt on the current positions and searched.
+    fn search_pairs(&mut self) -> Vec<(u32, u32, [i8; 3])> {
+        let e = &self.elements;
+        let dmax = e.size.iter().fold(0.0f64, |m, v| m.max(*v));
+        let skin = self.skin;
+        let h = self.cell.h;
+        let period = DVec3::new(h.col(0).x, h.col(1).y, h.col(2).z);
+        self.ws
+            .cells
+            .rebuild(&e.pos, dmax + skin, self.cell.periodic, period);
+        let size = &e.size;
+        let mut found = Vec::new();
+        self.ws
+            .cells
+            .pairs_within(&e.pos, |i, j| 0.5 * (size[i] + size[j]) + skin, &mut found);
+        found
+    }
+
     /// Neighbour update (spec §1.11, §1.13): when an element has moved more
     /// than half the skin since the last search, search again with a cell
     /// list: pairs of elements closer than (d_i + d_j)/2 + skin that are not
@@ -479,18 +499,7 @@ impl Simulation {
         if !moved || e.pos.par_iter().any(|x| !x.is_finite()) {
             return;
         }
-        let dmax = e.size.iter().fold(0.0f64, |m, v| m.max(*v));
-        let skin = self.skin;
-        let h = self.cell.h;
-        let period = DVec3::new(h.col(0).x, h.col(1).y, h.col(2).z);
-        self.ws
-            .cells
-            .rebuild(&e.pos, dmax + skin, self.cell.periodic, period);
-        let size = &e.size;
-        let mut found = Vec::new();
-        self.ws
-            .cells
-            .pairs_within(&e.pos, |i, j| 0.5 * (size[i] + size[j]) + skin, &mut found);
+        let found = self.search_pairs();
         // The existing pair of each found one (the search reports i < j),
         // looked up in the incidence list of i: a pair whose other end, seen
         // from i, is j across the same image. Should there be two, the later
@@ -503,6 +512,7 @@ impl Simulation {
             .par_iter()
             .with_min_len(MIN_LEN)
             .map(|&(i, j, im)| {
+                debug_assert!(i < j);
                 let list = &inc[start[i as usize] as usize..start[i as usize + 1] as usize];
                 list.iter()
                     .filter_map(|&c| {
@@ -534,6 +544,7 @@ impl Simulation {
         if dropped > 0 {
             self.pairs.retain(&keep);
         }
+        let size = &self.elements.size;
         for (i, j, im) in &new_pairs {
             let r0 = 0.5 * (size[*i as usize] + size[*j as usize]);
             let rv = self.elements.pos[*j as usize] + self.cell.image_offset(*im)
@@ -1616,19 +1627,7 @@ mod tests {
         let to = e.pos[last] + DVec3::new(e.size[last], 0.0, 0.0);
         s.elements.pos[moved] = to;
         // What the search finds now.
-        let e = &s.elements;
-        let dmax = e.size.iter().fold(0.0f64, |m, v| m.max(*v));
-        let h = s.cell.h;
-        let period = DVec3::new(h.col(0).x, h.col(1).y, h.col(2).z);
-        let mut cells = crate::geometry::cells::CellList::new();
-        cells.rebuild(&e.pos, dmax + s.skin, s.cell.periodic, period);
-        let mut found = Vec::new();
-        let size = &e.size;
-        cells.pairs_within(
-            &e.pos,
-            |i, j| 0.5 * (size[i] + size[j]) + s.skin,
-            &mut found,
-        );
+        let found = s.search_pairs();
         s.pos_at_search.clear();
         s.update_contacts();
         let (old, new) = (keys(&before), keys(&s.pairs));
