@@ -9,7 +9,9 @@
 //!
 //! Cells are either one `VTK_VERTEX` per point (particles) or `VTK_LINE`s
 //! joining pairs of points (bonds). Connectivity and offsets are written as
-//! `Int64`, like VTK itself does.
+//! `Int32` where every value fits (a quarter of a frame of pairs is its
+//! cells) and as `Int64`, like VTK itself, where one does not; VTK's readers
+//! take either.
 //!
 //! Files are written through [`crate::atomic`], so ParaView never sees a
 //! half-written frame.
@@ -169,18 +171,33 @@ pub struct Piece<'a> {
 /// points (point data) or cells (cell data), or a component count is zero.
 /// In debug builds, also if a line refers to a point index out of range.
 pub fn write_vtu(path: &Path, piece: &Piece) -> io::Result<()> {
+    let n_points = piece.points.len();
+    let n_conn = piece.cells.count(n_points) * piece.cells.points_per_cell();
+    write_piece(path, piece, needs_int64(n_points, n_conn))
+}
+
+/// Whether the cell arrays of a piece need `Int64`: a connectivity value
+/// (a point index) or an offset (at most the connectivity's length) above
+/// `i32::MAX`.
+fn needs_int64(n_points: usize, n_conn: usize) -> bool {
+    n_points.max(n_conn) > i32::MAX as usize
+}
+
+/// [`write_vtu`] with the cell arrays in `Int64` if `wide`, else `Int32`.
+fn write_piece(path: &Path, piece: &Piece, wide: bool) -> io::Result<()> {
     validate(piece);
     let n_points = piece.points.len();
     let n_cells = piece.cells.count(n_points);
     let n_conn = n_cells * piece.cells.points_per_cell();
+    let index_size = if wide { 8 } else { 4 };
 
     // Byte sizes of the appended blocks, in the order they are written.
     let mut sizes: Vec<usize> = Vec::new();
     sizes.extend(piece.point_data.iter().map(|a| a.data.byte_len()));
     sizes.extend(piece.cell_data.iter().map(|a| a.data.byte_len()));
     sizes.push(n_points * 3 * 8); // Points
-    sizes.push(n_conn * 8); // connectivity
-    sizes.push(n_cells * 8); // offsets
+    sizes.push(n_conn * index_size); // connectivity
+    sizes.push(n_cells * index_size); // offsets
     sizes.push(n_cells); // types
     let mut offsets = Vec::with_capacity(sizes.len());
     let mut pos = 0usize;
@@ -189,7 +206,7 @@ pub fn write_vtu(path: &Path, piece: &Piece) -> io::Result<()> {
         pos += 8 + s;
     }
 
-    let header = xml_header(piece, n_points, n_cells, &offsets);
+    let header = xml_header(piece, n_points, n_cells, &offsets, wide);
 
     write_atomic_with(path, |w| {
         w.write_all(header.as_bytes())?;
@@ -201,17 +218,18 @@ pub fn write_vtu(path: &Path, piece: &Piece) -> io::Result<()> {
         match piece.cells {
             Cells::Vertices => {
                 let n = n_points as i64;
-                write_iter(w, &mut scratch, n_points, 0..n)?;
-                write_iter(w, &mut scratch, n_points, 1..=n)?;
+                write_index(w, &mut scratch, wide, n_points, 0..n)?;
+                write_index(w, &mut scratch, wide, n_points, 1..=n)?;
                 write_iter(w, &mut scratch, n_points, (0..n_cells).map(|_| VTK_VERTEX))?;
             }
             Cells::Lines(lines) => {
-                write_lines(w, &mut scratch, lines.iter().map(|l| (l[0], l[1])))?;
+                write_lines(w, &mut scratch, wide, lines.iter().map(|l| (l[0], l[1])))?;
             }
             Cells::LinesBetween(from, to) => {
                 write_lines(
                     w,
                     &mut scratch,
+                    wide,
                     from.iter().copied().zip(to.iter().copied()),
                 )?;
             }
@@ -225,14 +243,31 @@ pub fn write_vtu(path: &Path, piece: &Piece) -> io::Result<()> {
 fn write_lines(
     w: &mut dyn Write,
     scratch: &mut Vec<u8>,
+    wide: bool,
     ends: impl ExactSizeIterator<Item = (u32, u32)>,
 ) -> io::Result<()> {
     let n_cells = ends.len();
     let conn = ends.flat_map(|(a, b)| [i64::from(a), i64::from(b)]);
-    write_iter(w, scratch, 2 * n_cells, conn)?;
+    write_index(w, scratch, wide, 2 * n_cells, conn)?;
     let offs = (1..=n_cells as i64).map(|c| 2 * c);
-    write_iter(w, scratch, n_cells, offs)?;
+    write_index(w, scratch, wide, n_cells, offs)?;
     write_iter(w, scratch, n_cells, (0..n_cells).map(|_| VTK_LINE))
+}
+
+/// Write a block of cell indices as `Int64` if `wide`, else as `Int32`
+/// (the caller has checked with [`needs_int64`] that they fit).
+fn write_index(
+    w: &mut dyn Write,
+    scratch: &mut Vec<u8>,
+    wide: bool,
+    count: usize,
+    values: impl Iterator<Item = i64>,
+) -> io::Result<()> {
+    if wide {
+        write_iter(w, scratch, count, values)
+    } else {
+        write_iter(w, scratch, count, values.map(|v| v as i32))
+    }
 }
 
 /// Check array lengths (always) and line indices (debug builds only).
@@ -280,7 +315,13 @@ fn validate(piece: &Piece) {
 
 /// Build the XML part of the file, up to and including the `_` that starts
 /// the raw appended data.
-fn xml_header(piece: &Piece, n_points: usize, n_cells: usize, offsets: &[usize]) -> String {
+fn xml_header(
+    piece: &Piece,
+    n_points: usize,
+    n_cells: usize,
+    offsets: &[usize],
+    wide: bool,
+) -> String {
     use std::fmt::Write as _;
     let mut off = offsets.iter();
     let mut next = || *off.next().expect("one offset per block");
@@ -322,9 +363,10 @@ fn xml_header(piece: &Piece, n_points: usize, n_cells: usize, offsets: &[usize])
     );
     s.push_str("      </Points>\n");
     s.push_str("      <Cells>\n");
+    let index = if wide { "Int64" } else { "Int32" };
     for (ty, name) in [
-        ("Int64", "connectivity"),
-        ("Int64", "offsets"),
+        (index, "connectivity"),
+        (index, "offsets"),
         ("UInt8", "types"),
     ] {
         let _ = writeln!(
@@ -568,6 +610,21 @@ mod tests {
             .collect()
     }
 
+    /// The values of cell array `name` ("connectivity" or "offsets"), read
+    /// as the type its tag names.
+    fn indices(p: &Parsed, name: &str) -> Vec<i64> {
+        let t = tag(p, name);
+        let b = block(&p.appended, t.offset);
+        match t.ty.as_str() {
+            "Int64" => i64s(b),
+            "Int32" => b
+                .chunks_exact(4)
+                .map(|c| i32::from_le_bytes(c.try_into().unwrap()).into())
+                .collect(),
+            other => panic!("{name} of type {other}"),
+        }
+    }
+
     /// Offsets must tile the appended section exactly: each block is an
     /// 8-byte length then that many bytes, and the next block starts there.
     fn check_offsets(p: &Parsed) {
@@ -687,10 +744,10 @@ mod tests {
         let t = tag(&p, "Points");
         assert_eq!((t.ty.as_str(), t.components), ("Float64", 3));
         assert_eq!(f64s(block(a, t.offset)), points.as_flattened());
-        let t = tag(&p, "connectivity");
-        assert_eq!(t.ty, "Int64");
-        assert_eq!(i64s(block(a, t.offset)), [0, 1, 1, 2]);
-        assert_eq!(i64s(block(a, tag(&p, "offsets").offset)), [2, 4]);
+        assert_eq!(tag(&p, "connectivity").ty, "Int32");
+        assert_eq!(tag(&p, "offsets").ty, "Int32");
+        assert_eq!(indices(&p, "connectivity"), [0, 1, 1, 2]);
+        assert_eq!(indices(&p, "offsets"), [2, 4]);
         assert_eq!(block(a, tag(&p, "types").offset), [VTK_LINE; 2]);
 
         // Only the final file is left behind.
@@ -742,10 +799,7 @@ mod tests {
         let (slices, computed) = (write("a.vtu", false), write("b.vtu", true));
         assert_eq!(slices, computed);
         let p = parse(&computed);
-        assert_eq!(
-            i64s(block(&p.appended, tag(&p, "connectivity").offset)),
-            [0, 1, 2, 1, 1, 0]
-        );
+        assert_eq!(indices(&p, "connectivity"), [0, 1, 2, 1, 1, 0]);
         assert_eq!(
             f64s(block(&p.appended, tag(&p, "velocity").offset)),
             velocity
@@ -798,8 +852,8 @@ mod tests {
             f64s(block(a, tag(&p, "Points").offset)),
             points.as_flattened()
         );
-        assert_eq!(i64s(block(a, tag(&p, "connectivity").offset)), [0, 1, 2]);
-        assert_eq!(i64s(block(a, tag(&p, "offsets").offset)), [1, 2, 3]);
+        assert_eq!(indices(&p, "connectivity"), [0, 1, 2]);
+        assert_eq!(indices(&p, "offsets"), [1, 2, 3]);
         assert_eq!(block(a, tag(&p, "types").offset), [VTK_VERTEX; 3]);
     }
 
@@ -851,10 +905,41 @@ mod tests {
             f64s(block(a, tag(&p, "Points").offset)),
             points.as_flattened()
         );
-        let conn = i64s(block(a, tag(&p, "connectivity").offset));
+        let conn = indices(&p, "connectivity");
         assert!(conn.iter().enumerate().all(|(i, &c)| c == i as i64));
-        let offs = i64s(block(a, tag(&p, "offsets").offset));
+        let offs = indices(&p, "offsets");
         assert!(offs.iter().enumerate().all(|(i, &c)| c == i as i64 + 1));
+    }
+
+    #[test]
+    fn cell_indices_are_int64_only_where_int32_cannot_hold_them() {
+        let max = i32::MAX as usize;
+        assert!(!needs_int64(max, max));
+        assert!(needs_int64(max + 1, 2));
+        assert!(needs_int64(3, max + 1));
+        // The wide form holds the same cells, in twice the bytes.
+        let dir = tempfile::tempdir().unwrap();
+        let points = [[0.0; 3], [1.0, 0.0, 0.0], [0.0, 2.0, 0.0]];
+        let piece = Piece {
+            points: &points,
+            cells: Cells::LinesBetween(&[0, 2], &[1, 0]),
+            point_data: vec![],
+            cell_data: vec![],
+        };
+        let read = |wide: bool| {
+            let path = dir.path().join(format!("wide_{wide}.vtu"));
+            write_piece(&path, &piece, wide).unwrap();
+            parse(&std::fs::read(&path).unwrap())
+        };
+        let (narrow, wide) = (read(false), read(true));
+        for p in [&narrow, &wide] {
+            check_offsets(p);
+            assert_eq!(indices(p, "connectivity"), [0, 1, 2, 0]);
+            assert_eq!(indices(p, "offsets"), [2, 4]);
+        }
+        assert_eq!(tag(&wide, "connectivity").ty, "Int64");
+        assert_eq!(tag(&wide, "offsets").ty, "Int64");
+        assert_eq!(wide.appended.len() - narrow.appended.len(), 6 * 4);
     }
 
     #[test]
