@@ -1243,10 +1243,13 @@ impl Simulation {
             if m == 0 {
                 return Vec::new();
             }
+            // Each pair's material's strengths, looked up once.
             let mut psi = [0.0f64; CHUNK];
-            for (l, v) in psi[..len].iter_mut().enumerate() {
-                if let Some(f) = frac_of(k0 + l) {
-                    *v = f.psi;
+            let mut of: [Option<&Frac>; CHUNK] = [None; CHUNK];
+            for l in 0..len {
+                of[l] = frac_of(k0 + l);
+                if let Some(f) = of[l] {
+                    psi[l] = f.psi;
                 }
             }
             let mut seq = [0.0f64; CHUNK];
@@ -1262,7 +1265,7 @@ impl Simulation {
             for &l in &bonds[..m] {
                 let l = l as usize;
                 let k = k0 + l;
-                let Some(f) = frac_of(k) else {
+                let Some(f) = of[l] else {
                     continue;
                 };
                 let sc = match strength.get(k) {
