@@ -9,9 +9,9 @@
 //!
 //! Cells are either one `VTK_VERTEX` per point (particles) or `VTK_LINE`s
 //! joining pairs of points (bonds). Connectivity and offsets are written as
-//! `Int32` where every value fits (a quarter of a frame of pairs is its
-//! cells) and as `Int64`, like VTK itself, where one does not; VTK's readers
-//! take either.
+//! `Int32` where every value fits, which takes a quarter off a frame of
+//! pairs, and as `Int64`, like VTK itself, where one does not; VTK's
+//! readers take either.
 //!
 //! Files are written through [`crate::atomic`], so ParaView never sees a
 //! half-written frame.
@@ -171,9 +171,7 @@ pub struct Piece<'a> {
 /// points (point data) or cells (cell data), or a component count is zero.
 /// In debug builds, also if a line refers to a point index out of range.
 pub fn write_vtu(path: &Path, piece: &Piece) -> io::Result<()> {
-    let n_points = piece.points.len();
-    let n_conn = piece.cells.count(n_points) * piece.cells.points_per_cell();
-    write_piece(path, piece, needs_int64(n_points, n_conn))
+    write_piece(path, piece, false)
 }
 
 /// Whether the cell arrays of a piece need `Int64`: a connectivity value
@@ -183,12 +181,14 @@ fn needs_int64(n_points: usize, n_conn: usize) -> bool {
     n_points.max(n_conn) > i32::MAX as usize
 }
 
-/// [`write_vtu`] with the cell arrays in `Int64` if `wide`, else `Int32`.
-fn write_piece(path: &Path, piece: &Piece, wide: bool) -> io::Result<()> {
+/// [`write_vtu`], with the cell arrays in `Int64` if they need it or if
+/// `force_int64`, else in `Int32`.
+fn write_piece(path: &Path, piece: &Piece, force_int64: bool) -> io::Result<()> {
     validate(piece);
     let n_points = piece.points.len();
     let n_cells = piece.cells.count(n_points);
     let n_conn = n_cells * piece.cells.points_per_cell();
+    let wide = force_int64 || needs_int64(n_points, n_conn);
     let index_size = if wide { 8 } else { 4 };
 
     // Byte sizes of the appended blocks, in the order they are written.
@@ -926,9 +926,9 @@ mod tests {
             point_data: vec![],
             cell_data: vec![],
         };
-        let read = |wide: bool| {
-            let path = dir.path().join(format!("wide_{wide}.vtu"));
-            write_piece(&path, &piece, wide).unwrap();
+        let read = |force_int64: bool| {
+            let path = dir.path().join(format!("wide_{force_int64}.vtu"));
+            write_piece(&path, &piece, force_int64).unwrap();
             parse(&std::fs::read(&path).unwrap())
         };
         let (narrow, wide) = (read(false), read(true));
