@@ -430,7 +430,12 @@ fn sums_impl<const LOVE: bool>(inp: &GatherIn, k: usize) -> ElementSums {
     let (w, rvec, r, area) = (&inp.w[..2 * np], &inp.rvec[..np], &inp.r[..np], inp.area);
     let (si, sj) = (&inp.sigma_i[..np], &inp.sigma_j[..np]);
     let (taui, tauj, state) = (&inp.tau_i[..np], &inp.tau_j[..np], &inp.state[..np]);
-    let mut sums = ElementSums::default();
+    // The factors ½ of the force, the torque and the Love sum's off-diagonal
+    // terms are taken once, at the end: a product by ½ is exact, so the
+    // sums have the bits of sums of the halved terms.
+    let (mut force, mut torque) = (DVec3::ZERO, DVec3::ZERO);
+    let (mut diag, mut off) = (DVec3::ZERO, DVec3::ZERO);
+    let mut bonded_trace = 0.0;
     for &c in &inp.inc[inp.inc_start[k] as usize..inp.inc_start[k + 1] as usize] {
         let q = (c >> 1) as usize;
         let side_j = c & 1 == 1;
@@ -441,23 +446,31 @@ fn sums_impl<const LOVE: bool>(inp: &GatherIn, k: usize) -> ElementSums {
         // Force on i is S (σ̄ n + τ̄) with the sides' means; on j its
         // opposite. Its torque about either centre is q n × S τ̄ (n × n = 0).
         let tsum = ti + tj;
-        let fp = (0.5 * area[q]) * ((si[q] + sj[q]) * nn + tsum);
-        sums.force += if side_j { -fp } else { fp };
-        sums.torque += (0.5 * qcs) * nn.cross(tsum);
+        let s_area = if side_j { -area[q] } else { area[q] };
+        force += s_area * ((si[q] + sj[q]) * nn + tsum);
+        torque += qcs * nn.cross(tsum);
         if LOVE {
-            let ts = if side_j {
-                sj[q] * nn + tj
-            } else {
-                si[q] * nn + ti
-            };
-            let love = Sym::sym_outer(qcs * nn, ts);
-            sums.love = sums.love.add(&love);
+            let (s, t) = if side_j { (sj[q], tj) } else { (si[q], ti) };
+            let (a, b) = (qcs * nn, s * nn + t);
+            let d = a * b;
+            diag += d;
+            off += DVec3::new(
+                a.y * b.z + a.z * b.y,
+                a.x * b.z + a.z * b.x,
+                a.x * b.y + a.y * b.x,
+            );
             if state[q] == PairState::Bonded {
-                sums.bonded_trace += love.trace();
+                bonded_trace += d.x + d.y + d.z;
             }
         }
     }
-    sums
+    let off = 0.5 * off;
+    ElementSums {
+        love: Sym([diag.x, diag.y, diag.z, off.x, off.y, off.z]),
+        force: 0.5 * force,
+        torque: 0.5 * torque,
+        bonded_trace,
+    }
 }
 
 kernel! {
@@ -507,5 +520,103 @@ fn equivalent_impl(
         let p = psi[l];
         seq[l] = 0.5 * (p + 1.0) * tp.von_mises() + 1.5 * (p - 1.0) * tp.mean();
         mean[l] = tp.mean();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// The gather takes its factors ½ once, at the end; the sums must have
+    /// the bits of sums of the halved terms, in the incidence order.
+    #[test]
+    fn element_sums_have_the_bits_of_the_halved_terms_summed() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let np = 40;
+        let mut v = || {
+            DVec3::new(
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+            )
+        };
+        let rvec: Vec<DVec3> = (0..np).map(|_| v() * 1e-3).collect();
+        let tau_i: Vec<DVec3> = (0..np).map(|_| v() * 3e6).collect();
+        let tau_j: Vec<DVec3> = (0..np).map(|_| v() * 3e6).collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        let mut s = |scale: f64| -> Vec<f64> {
+            (0..np).map(|_| rng.gen_range(-1.0..1.0) * scale).collect()
+        };
+        let (sigma_i, sigma_j) = (s(5e6), s(5e6));
+        let area: Vec<f64> = s(1e-6).iter().map(|a| a.abs()).collect();
+        let w: Vec<f64> = s(1e-6)
+            .iter()
+            .map(|a| a.abs())
+            .chain(s(1e-6).iter().map(|a| a.abs()))
+            .collect();
+        let r: Vec<f64> = rvec.iter().map(|x| x.length()).collect();
+        let state: Vec<PairState> = (0..np)
+            .map(|p| {
+                if p % 3 == 0 {
+                    PairState::Contact
+                } else {
+                    PairState::Bonded
+                }
+            })
+            .collect();
+        // Two elements sharing the pairs: 0 on side i of the even pairs and
+        // side j of the odd, 1 the other way round; unsorted lists.
+        let mut inc: Vec<u32> = (0..np as u32).rev().map(|p| 2 * p + (p & 1)).collect();
+        inc.extend((0..np as u32).map(|p| 2 * p + 1 - (p & 1)));
+        let inc_start = vec![0, np as u32, 2 * np as u32];
+        let inp = GatherIn {
+            inc_start: &inc_start,
+            inc: &inc,
+            w: &w,
+            area: &area,
+            rvec: &rvec,
+            r: &r,
+            sigma_i: &sigma_i,
+            sigma_j: &sigma_j,
+            tau_i: &tau_i,
+            tau_j: &tau_j,
+            state: &state,
+        };
+        for k in 0..2 {
+            let mut want = ElementSums::default();
+            for &c in &inc[inc_start[k] as usize..inc_start[k + 1] as usize] {
+                let (q, side_j) = ((c >> 1) as usize, c & 1 == 1);
+                let nn = unit(rvec[q], r[q]);
+                let qcs = w[c as usize] * r[q];
+                let tsum = tau_i[q] + tau_j[q];
+                let fp = (0.5 * area[q]) * ((sigma_i[q] + sigma_j[q]) * nn + tsum);
+                want.force += if side_j { -fp } else { fp };
+                want.torque += (0.5 * qcs) * nn.cross(tsum);
+                let ts = if side_j {
+                    sigma_j[q] * nn + tau_j[q]
+                } else {
+                    sigma_i[q] * nn + tau_i[q]
+                };
+                let love = Sym::sym_outer(qcs * nn, ts);
+                want.love = want.love.add(&love);
+                if state[q] == PairState::Bonded {
+                    want.bonded_trace += love.trace();
+                }
+            }
+            let got = element_sums(&inp, k);
+            let bits = |s: &ElementSums| -> Vec<u64> {
+                let v = [s.force.to_array(), s.torque.to_array()].concat();
+                v.iter()
+                    .chain(&s.love.0)
+                    .chain([&s.bonded_trace])
+                    .map(|x| x.to_bits())
+                    .collect()
+            };
+            assert_eq!(bits(&got), bits(&want), "element {k}");
+            let (f, t) = element_forces(&inp, k);
+            assert_eq!((f, t), (want.force, want.torque));
+        }
     }
 }
