@@ -473,6 +473,101 @@ fn sums_impl<const LOVE: bool>(inp: &GatherIn, k: usize) -> ElementSums {
     }
 }
 
+/// Pairs per block of the gather's pair sweep ([`pair_terms`]).
+pub const SWEEP: usize = 64;
+
+/// Inputs of [`pair_terms`]: the pair state after the step's stress update,
+/// from the block's first pair on.
+pub struct TermsIn<'a> {
+    /// Side weights S q⁰/r⁰, from 2 × the block's first pair (pair × 2 +
+    /// side).
+    pub w: &'a [f64],
+    /// Contact areas.
+    pub area: &'a [f64],
+    /// Current centre-to-centre vectors.
+    pub rvec: &'a [DVec3],
+    /// Current lengths.
+    pub r: &'a [f64],
+    /// Normal stress, side i.
+    pub sigma_i: &'a [f64],
+    /// Normal stress, side j.
+    pub sigma_j: &'a [f64],
+    /// Tangential stress, side i.
+    pub tau_i: &'a [DVec3],
+    /// Tangential stress, side j.
+    pub tau_j: &'a [DVec3],
+}
+
+/// What each pair of a block adds to the sums of [`element_sums`] of its two
+/// elements, before the factors ½ (one column per pair).
+#[derive(Clone, Debug)]
+pub struct PairTerms {
+    /// The force term of side i, S (σ_i + σ_j) n + S τ̄ (side j adds its
+    /// opposite).
+    pub force: [[f64; SWEEP]; 3],
+    /// The torque terms of sides i and j, w r n × (τ_i + τ_j).
+    pub torque: [[[f64; SWEEP]; 3]; 2],
+    /// The Love terms of sides i and j: the diagonal, then the doubled
+    /// off-diagonal yz, xz, xy.
+    pub love: [[[f64; SWEEP]; 6]; 2],
+}
+
+impl Default for PairTerms {
+    fn default() -> Self {
+        PairTerms {
+            force: [[0.0; SWEEP]; 3],
+            torque: [[[0.0; SWEEP]; 3]; 2],
+            love: [[[0.0; SWEEP]; 6]; 2],
+        }
+    }
+}
+
+kernel! {
+    /// The terms of the element gather of the first `len` pairs of a
+    /// block, with the arithmetic of [`element_sums`] (so the same bits),
+    /// each pair's shared part worked out once for both of its sides.
+    pair_terms => terms_impl(inp: &TermsIn, len: usize, out: &mut PairTerms)
+}
+
+#[inline(always)]
+fn terms_impl(inp: &TermsIn, len: usize, out: &mut PairTerms) {
+    assert!(len <= SWEEP);
+    let (w, area, rvec, r) = (
+        &inp.w[..2 * len],
+        &inp.area[..len],
+        &inp.rvec[..len],
+        &inp.r[..len],
+    );
+    let (si, sj) = (&inp.sigma_i[..len], &inp.sigma_j[..len]);
+    let (taui, tauj) = (&inp.tau_i[..len], &inp.tau_j[..len]);
+    for l in 0..len {
+        let nn = unit(rvec[l], r[l]);
+        let (ti, tj) = (taui[l], tauj[l]);
+        let tsum = ti + tj;
+        let f = area[l] * ((si[l] + sj[l]) * nn + tsum);
+        let cross = nn.cross(tsum);
+        for c in 0..3 {
+            out.force[c][l] = f[c];
+        }
+        for (side, (s, t)) in [(si[l], ti), (sj[l], tj)].into_iter().enumerate() {
+            let qcs = w[2 * l + side] * r[l];
+            let torque = qcs * cross;
+            let (a, b) = (qcs * nn, s * nn + t);
+            let d = a * b;
+            let off = [
+                a.y * b.z + a.z * b.y,
+                a.x * b.z + a.z * b.x,
+                a.x * b.y + a.y * b.x,
+            ];
+            for c in 0..3 {
+                out.torque[side][c][l] = torque[c];
+                out.love[side][c][l] = d[c];
+                out.love[side][3 + c][l] = off[c];
+            }
+        }
+    }
+}
+
 kernel! {
     /// The Drucker–Prager equivalent stress (F24) and the mean stress of the
     /// pair tensor (F25) of every pair of a chunk, with `psi` = σ_c/σ_t of

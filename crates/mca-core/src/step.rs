@@ -179,6 +179,13 @@ pub struct Workspace {
     /// Per element: whether it has a pair with an element that yielded in
     /// this step's plastic return.
     near: Vec<bool>,
+    /// Plane strain: σ_zz and σ_xx + σ_yy of each element before the
+    /// gather's sweep (empty in 3D).
+    plane_old: Vec<(f64, f64)>,
+    /// The ranges of the gather's pair sweep: one per thread unless set
+    /// (tests set 0 to gather by elements always, and other counts to sweep
+    /// in that many ranges however much their windows overlap).
+    sweep_parts: Option<usize>,
     /// [`FEW`] unless set (tests set 0 and `usize::MAX` to take one way or
     /// the other always).
     few: Option<usize>,
@@ -901,6 +908,9 @@ impl Simulation {
     /// Regathers after a plastic return or a fracture skip what did not
     /// change (its gather would give the same bits): see [`Gather`].
     fn gather_stress_force(&mut self, which: Gather) {
+        if matches!(which, Gather::Step) && self.gather_sweep() {
+            return;
+        }
         let (elastic_zz, only) = match which {
             Gather::Step => (true, None),
             Gather::Plastic => (false, None),
@@ -991,6 +1001,163 @@ impl Simulation {
                 }
             }
         }
+    }
+
+    /// The step's gather (stage 8, [`Gather::Step`]) as a sweep over the
+    /// pairs instead of over the elements' incidences: each pair's terms
+    /// are worked out once for both of its sides (in vectorized blocks,
+    /// [`kernels::pair_terms`]) and added to its two elements. Each element
+    /// still adds its terms in the order of its incidence list (increasing
+    /// pair order), so the sums have the bits of [`kernels::element_sums`].
+    /// The elements are split into one range per thread, each range
+    /// sweeping the window of pairs its elements' lists span and adding
+    /// only to its own elements; returns false, having changed nothing, if
+    /// those windows overlap too much (many contacts, which are appended
+    /// out of the bonds' order) for the sweep to pay.
+    fn gather_sweep(&mut self) -> bool {
+        let n = self.elements.len();
+        let np = self.pairs.len();
+        let ws = &self.ws;
+        let (start, inc) = (&ws.inc_start[..], &ws.inc[..]);
+        let parts = match ws.sweep_parts {
+            Some(0) => return false,
+            Some(parts) => parts,
+            None if np >= 4 * MIN_LEN => rayon::current_num_threads().max(1),
+            None => 1,
+        };
+        let bounds: Vec<usize> = (0..=parts).map(|t| n * t / parts).collect();
+        // The window of pairs each range's incidence lists span.
+        let windows: Vec<(usize, usize)> = (0..parts)
+            .into_par_iter()
+            .map(|t| {
+                (bounds[t]..bounds[t + 1])
+                    .filter(|&k| start[k] < start[k + 1])
+                    .fold((usize::MAX, 0), |(lo, hi), k| {
+                        let first = (inc[start[k] as usize] >> 1) as usize;
+                        let last = (inc[start[k + 1] as usize - 1] >> 1) as usize;
+                        (lo.min(first), hi.max(last + 1))
+                    })
+            })
+            .collect();
+        let swept: usize = windows.iter().map(|&(lo, hi)| hi.saturating_sub(lo)).sum();
+        if parts > 1 && swept > np + np / 4 && ws.sweep_parts.is_none() {
+            return false;
+        }
+        let mut plane_old = std::mem::take(&mut self.ws.plane_old);
+        let ws = &self.ws;
+        let plane = self.dimension == Dimension::PlaneStrain;
+        let p = &self.pairs;
+        let consts = &ws.consts[..];
+        let (pi, pj, state) = (&p.i[..], &p.j[..], &p.state[..]);
+        let w = &ws.w[..];
+        let e = &mut self.elements;
+        let (vol, mat) = (&e.volume[..], &e.material[..]);
+        // Each range's slices of the element arrays it writes.
+        let mut stress = &mut e.stress[..];
+        let mut force = &mut e.force[..];
+        let mut torque = &mut e.torque[..];
+        let mut trace = &mut e.bond_trace[..];
+        // σ_zz in plane strain follows the in-plane trace from the stress
+        // before: each element's σ_zz and σ_xx + σ_yy are kept here.
+        plane_old.resize(if plane { n } else { 0 }, (0.0, 0.0));
+        let mut olds = &mut plane_old[..];
+        let mut ranges = Vec::with_capacity(parts);
+        for t in 0..parts {
+            let len = bounds[t + 1] - bounds[t];
+            let (a, rest) = std::mem::take(&mut stress).split_at_mut(len);
+            stress = rest;
+            let (b, rest) = std::mem::take(&mut force).split_at_mut(len);
+            force = rest;
+            let (c, rest) = std::mem::take(&mut torque).split_at_mut(len);
+            torque = rest;
+            let (d, rest) = std::mem::take(&mut trace).split_at_mut(len);
+            trace = rest;
+            let (o, rest) = std::mem::take(&mut olds).split_at_mut(if plane { len } else { 0 });
+            olds = rest;
+            ranges.push((t, a, b, c, d, o));
+        }
+        ranges.into_par_iter().for_each(|(t, st, f, m, bt, old)| {
+            let (e0, (lo, hi)) = (bounds[t], windows[t]);
+            if plane {
+                for (o, s) in old.iter_mut().zip(st.iter()) {
+                    *o = (s.0[2], s.0[0] + s.0[1]);
+                }
+            }
+            st.fill(Sym::default());
+            f.fill(DVec3::ZERO);
+            m.fill(DVec3::ZERO);
+            bt.fill(0.0);
+            let mut terms = kernels::PairTerms::default();
+            let mut b0 = lo;
+            while b0 < hi {
+                let len = (hi - b0).min(kernels::SWEEP);
+                let inp = kernels::TermsIn {
+                    w: &w[2 * b0..],
+                    area: &p.area[b0..],
+                    rvec: &p.rvec[b0..],
+                    r: &ws.r[b0..],
+                    sigma_i: &p.sigma_i[b0..],
+                    sigma_j: &p.sigma_j[b0..],
+                    tau_i: &p.tau_i[b0..],
+                    tau_j: &p.tau_j[b0..],
+                };
+                kernels::pair_terms(&inp, len, &mut terms);
+                for l in 0..len {
+                    let q = b0 + l;
+                    let bonded = state[q] == PairState::Bonded;
+                    for (side, k) in [(0, pi[q]), (1, pj[q])] {
+                        let Some(d) = (k as usize).checked_sub(e0).filter(|&d| d < st.len()) else {
+                            continue;
+                        };
+                        let fq =
+                            DVec3::new(terms.force[0][l], terms.force[1][l], terms.force[2][l]);
+                        if side == 0 {
+                            f[d] += fq;
+                        } else {
+                            f[d] -= fq;
+                        }
+                        let tq = &terms.torque[side];
+                        m[d] += DVec3::new(tq[0][l], tq[1][l], tq[2][l]);
+                        let lv = &terms.love[side];
+                        let s = &mut st[d].0;
+                        for c in 0..6 {
+                            s[c] += lv[c][l];
+                        }
+                        if bonded {
+                            bt[d] += lv[0][l] + lv[1][l] + lv[2][l];
+                        }
+                    }
+                }
+                b0 += len;
+            }
+            for d in 0..st.len() {
+                let k = e0 + d;
+                let (mut fk, mut mk) = (0.5 * f[d], 0.5 * m[d]);
+                if plane {
+                    fk.z = 0.0;
+                    mk.x = 0.0;
+                    mk.y = 0.0;
+                }
+                let raw = st[d].0;
+                let love = Sym([
+                    raw[0],
+                    raw[1],
+                    raw[2],
+                    0.5 * raw[3],
+                    0.5 * raw[4],
+                    0.5 * raw[5],
+                ]);
+                let mut sig = love.scale(1.0 / vol[k]);
+                if plane {
+                    let nu = consts[mat[k] as usize].nu;
+                    let (zz, tr_old) = old[d];
+                    sig.0[2] = zz + nu * (sig.0[0] + sig.0[1] - tr_old);
+                }
+                (st[d], f[d], m[d], bt[d]) = (sig, fk, mk, bt[d] / vol[k]);
+            }
+        });
+        self.ws.plane_old = plane_old;
+        true
     }
 
     /// Plastic return of every yielding element (F22) and its correction
@@ -1463,12 +1630,23 @@ mod tests {
 
     /// [`rock`], periodic along the axes given.
     fn rock_in(periodic: [bool; 3]) -> Simulation {
+        rock_with(Lattice::Fcc, periodic)
+    }
+
+    /// [`rock_in`] on the lattice given (a hexagonal one is a plate in
+    /// plane strain).
+    fn rock_with(lattice: Lattice, periodic: [bool; 3]) -> Simulation {
         let d = 1e-3;
+        let thick = if lattice == Lattice::Hexagonal {
+            1.0
+        } else {
+            9.0
+        };
         let spec = Specimen::build(&SpecimenSpec {
-            lattice: Lattice::Fcc,
+            lattice,
             element_size: d,
             shape: Shape::Box {
-                size: DVec3::new(12.0 * d, 9.0 * d, 9.0 * d),
+                size: DVec3::new(12.0 * d, 9.0 * d, thick * d),
             },
             jitter: 0.05,
             seed: 11,
@@ -1587,6 +1765,44 @@ mod tests {
             "steps with few yielded: {few}, with many: {many}"
         );
         assert!(s.broken_pairs > 0, "no bond broke");
+    }
+
+    /// The step's gather as a sweep over the pairs gives the bits of the
+    /// gather over the elements' incidences, in 3D and in plane strain, in
+    /// any number of ranges, with bonds breaking and contacts appended.
+    #[test]
+    fn the_pair_sweep_gives_the_bits_of_the_element_gather() {
+        for lattice in [Lattice::Fcc, Lattice::Hexagonal] {
+            let run = |parts: usize| {
+                let mut s = rock_with(lattice, [false; 3]);
+                let plane = lattice == Lattice::Hexagonal;
+                assert_eq!(s.dimension == Dimension::PlaneStrain, plane);
+                s.ws.sweep_parts = Some(parts);
+                let mut out = Vec::new();
+                drive(&mut s, |s| {
+                    let e = &s.elements;
+                    let stress: Vec<f64> = e.stress.iter().flat_map(|x| x.0).collect();
+                    out.push((
+                        bits(&stress),
+                        vec_bits(&e.force),
+                        vec_bits(&e.torque),
+                        bits(&e.bond_trace),
+                    ));
+                });
+                (out, s.broken_pairs, s.contacts)
+            };
+            let (want, broken, contacts) = run(0);
+            assert!(
+                broken > 0 && contacts > 0,
+                "{lattice:?}: {broken} broken, {contacts} contacts"
+            );
+            for parts in [1, 2, 5] {
+                let (got, ..) = run(parts);
+                for (step, (a, b)) in want.iter().zip(&got).enumerate() {
+                    assert!(a == b, "{lattice:?}, {parts} ranges: step {step} differs");
+                }
+            }
+        }
     }
 
     /// A rebuild of the contact search keeps, unchanged and in order, every
