@@ -431,8 +431,9 @@ fn sums_impl<const LOVE: bool>(inp: &GatherIn, k: usize) -> ElementSums {
     let (si, sj) = (&inp.sigma_i[..np], &inp.sigma_j[..np]);
     let (taui, tauj, state) = (&inp.tau_i[..np], &inp.tau_j[..np], &inp.state[..np]);
     // The factors ½ of the force, the torque and the Love sum's off-diagonal
-    // terms are taken once, at the end: a product by ½ is exact, so the
-    // sums have the bits of sums of the halved terms.
+    // terms are taken once, at the end: a product by ½ is exact (away from
+    // the subnormal range), so the sums have the bits of sums of the halved
+    // terms.
     let (mut force, mut torque) = (DVec3::ZERO, DVec3::ZERO);
     let (mut diag, mut off) = (DVec3::ZERO, DVec3::ZERO);
     let mut bonded_trace = 0.0;
