@@ -477,28 +477,6 @@ fn sums_impl<const LOVE: bool>(inp: &GatherIn, k: usize) -> ElementSums {
 /// Pairs per block of the gather's pair sweep ([`pair_terms`]).
 pub const SWEEP: usize = 64;
 
-/// Inputs of [`pair_terms`]: the pair state after the step's stress update,
-/// from the block's first pair on.
-pub struct TermsIn<'a> {
-    /// Side weights S q⁰/r⁰, from 2 × the block's first pair (pair × 2 +
-    /// side).
-    pub w: &'a [f64],
-    /// Contact areas.
-    pub area: &'a [f64],
-    /// Current centre-to-centre vectors.
-    pub rvec: &'a [DVec3],
-    /// Current lengths.
-    pub r: &'a [f64],
-    /// Normal stress, side i.
-    pub sigma_i: &'a [f64],
-    /// Normal stress, side j.
-    pub sigma_j: &'a [f64],
-    /// Tangential stress, side i.
-    pub tau_i: &'a [DVec3],
-    /// Tangential stress, side j.
-    pub tau_j: &'a [DVec3],
-}
-
 /// What each pair of a block adds to the sums of [`element_sums`] of its two
 /// elements, before the factors ½ (one column per pair).
 #[derive(Clone, Debug)]
@@ -524,23 +502,20 @@ impl Default for PairTerms {
 }
 
 kernel! {
-    /// The terms of the element gather of the first `len` pairs of a
-    /// block, with the arithmetic of [`element_sums`] (so the same bits),
+    /// The terms of the element gather of the `len` pairs from `b0` on,
+    /// with the arithmetic of [`element_sums`] (so the same bits),
     /// each pair's shared part worked out once for both of its sides.
-    pair_terms => terms_impl(inp: &TermsIn, len: usize, out: &mut PairTerms)
+    pair_terms => terms_impl(inp: &GatherIn, b0: usize, len: usize, out: &mut PairTerms)
 }
 
 #[inline(always)]
-fn terms_impl(inp: &TermsIn, len: usize, out: &mut PairTerms) {
+fn terms_impl(inp: &GatherIn, b0: usize, len: usize, out: &mut PairTerms) {
     assert!(len <= SWEEP);
-    let (w, area, rvec, r) = (
-        &inp.w[..2 * len],
-        &inp.area[..len],
-        &inp.rvec[..len],
-        &inp.r[..len],
-    );
-    let (si, sj) = (&inp.sigma_i[..len], &inp.sigma_j[..len]);
-    let (taui, tauj) = (&inp.tau_i[..len], &inp.tau_j[..len]);
+    let b = b0..b0 + len;
+    let (w, area) = (&inp.w[2 * b0..2 * (b0 + len)], &inp.area[b.clone()]);
+    let (rvec, r) = (&inp.rvec[b.clone()], &inp.r[b.clone()]);
+    let (si, sj) = (&inp.sigma_i[b.clone()], &inp.sigma_j[b.clone()]);
+    let (taui, tauj) = (&inp.tau_i[b.clone()], &inp.tau_j[b]);
     for l in 0..len {
         let nn = unit(rvec[l], r[l]);
         let (ti, tj) = (taui[l], tauj[l]);

@@ -264,6 +264,24 @@ fn bonded_sum(incs: &[u32], state: &[PairState], w: &[f64], value: impl Fn(usize
     s
 }
 
+/// What the element gather and the pair sweep read: the incidence lists
+/// and the pair state after the stress update.
+fn gather_in<'a>(ws: &'a Workspace, p: &'a Pairs) -> kernels::GatherIn<'a> {
+    kernels::GatherIn {
+        inc_start: &ws.inc_start,
+        inc: &ws.inc,
+        w: &ws.w,
+        area: &p.area,
+        rvec: &p.rvec,
+        r: &ws.r,
+        sigma_i: &p.sigma_i,
+        sigma_j: &p.sigma_j,
+        tau_i: &p.tau_i,
+        tau_j: &p.tau_j,
+        state: &p.state,
+    }
+}
+
 #[inline(always)]
 fn side_params(consts: &[ElasticConstants], mi: u16, mj: u16, q_i: f64, q_j: f64) -> SideParams {
     let (a, b) = (&consts[mi as usize], &consts[mj as usize]);
@@ -919,21 +937,8 @@ impl Simulation {
         let after_plastic = matches!(which, Gather::Plastic);
         let (yielded, near) = (&self.ws.plastic[..], &self.ws.near[..]);
         let plane = self.dimension == Dimension::PlaneStrain;
-        let p = &self.pairs;
         let ws = &self.ws;
-        let inp = kernels::GatherIn {
-            inc_start: &ws.inc_start,
-            inc: &ws.inc,
-            w: &ws.w,
-            area: &p.area,
-            rvec: &p.rvec,
-            r: &ws.r,
-            sigma_i: &p.sigma_i,
-            sigma_j: &p.sigma_j,
-            tau_i: &p.tau_i,
-            tau_j: &p.tau_j,
-            state: &p.state,
-        };
+        let inp = gather_in(ws, &self.pairs);
         let consts = &ws.consts[..];
         let e = &mut self.elements;
         let (vol, mat) = (&e.volume[..], &e.material[..]);
@@ -1049,7 +1054,7 @@ impl Simulation {
         let p = &self.pairs;
         let consts = &ws.consts[..];
         let (pi, pj, state) = (&p.i[..], &p.j[..], &p.state[..]);
-        let w = &ws.w[..];
+        let inp = gather_in(ws, p);
         let e = &mut self.elements;
         let (vol, mat) = (&e.volume[..], &e.material[..]);
         // Each range's slices of the element arrays it writes.
@@ -1091,17 +1096,7 @@ impl Simulation {
             let mut b0 = lo;
             while b0 < hi {
                 let len = (hi - b0).min(kernels::SWEEP);
-                let inp = kernels::TermsIn {
-                    w: &w[2 * b0..],
-                    area: &p.area[b0..],
-                    rvec: &p.rvec[b0..],
-                    r: &ws.r[b0..],
-                    sigma_i: &p.sigma_i[b0..],
-                    sigma_j: &p.sigma_j[b0..],
-                    tau_i: &p.tau_i[b0..],
-                    tau_j: &p.tau_j[b0..],
-                };
-                kernels::pair_terms(&inp, len, &mut terms);
+                kernels::pair_terms(&inp, b0, len, &mut terms);
                 for l in 0..len {
                     let q = b0 + l;
                     let bonded = state[q] == PairState::Bonded;
