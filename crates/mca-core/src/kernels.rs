@@ -508,6 +508,11 @@ kernel! {
     pair_terms => terms_impl(inp: &GatherIn, b0: usize, len: usize, out: &mut PairTerms)
 }
 
+kernel! {
+    /// [`pair_terms`] of the pairs listed in `at` (at most [`SWEEP`]).
+    pair_terms_at => terms_at_impl(inp: &GatherIn, at: &[u32], out: &mut PairTerms)
+}
+
 #[inline(always)]
 fn terms_impl(inp: &GatherIn, b0: usize, len: usize, out: &mut PairTerms) {
     assert!(len <= SWEEP);
@@ -517,29 +522,57 @@ fn terms_impl(inp: &GatherIn, b0: usize, len: usize, out: &mut PairTerms) {
     let (si, sj) = (&inp.sigma_i[b.clone()], &inp.sigma_j[b.clone()]);
     let (taui, tauj) = (&inp.tau_i[b.clone()], &inp.tau_j[b]);
     for l in 0..len {
-        let nn = unit(rvec[l], r[l]);
-        let (ti, tj) = (taui[l], tauj[l]);
-        let tsum = ti + tj;
-        let f = area[l] * ((si[l] + sj[l]) * nn + tsum);
-        let cross = nn.cross(tsum);
+        let side = [(si[l], taui[l], w[2 * l]), (sj[l], tauj[l], w[2 * l + 1])];
+        pair_term(out, l, rvec[l], r[l], area[l], side);
+    }
+}
+
+#[inline(always)]
+fn terms_at_impl(inp: &GatherIn, at: &[u32], out: &mut PairTerms) {
+    assert!(at.len() <= SWEEP);
+    for (l, &q) in at.iter().enumerate() {
+        let q = q as usize;
+        let side = [
+            (inp.sigma_i[q], inp.tau_i[q], inp.w[2 * q]),
+            (inp.sigma_j[q], inp.tau_j[q], inp.w[2 * q + 1]),
+        ];
+        pair_term(out, l, inp.rvec[q], inp.r[q], inp.area[q], side);
+    }
+}
+
+/// Column `l` of [`PairTerms`] for a pair of centre vector `rvec`, length
+/// `r` and area `area`, with each side's (σ, τ, w).
+#[inline(always)]
+fn pair_term(
+    out: &mut PairTerms,
+    l: usize,
+    rvec: DVec3,
+    r: f64,
+    area: f64,
+    side: [(f64, DVec3, f64); 2],
+) {
+    let nn = unit(rvec, r);
+    let [(si, ti, _), (sj, tj, _)] = side;
+    let tsum = ti + tj;
+    let f = area * ((si + sj) * nn + tsum);
+    let cross = nn.cross(tsum);
+    for c in 0..3 {
+        out.force[c][l] = f[c];
+    }
+    for (k, (s, t, w)) in side.into_iter().enumerate() {
+        let qcs = w * r;
+        let torque = qcs * cross;
+        let (a, b) = (qcs * nn, s * nn + t);
+        let d = a * b;
+        let off = [
+            a.y * b.z + a.z * b.y,
+            a.x * b.z + a.z * b.x,
+            a.x * b.y + a.y * b.x,
+        ];
         for c in 0..3 {
-            out.force[c][l] = f[c];
-        }
-        for (side, (s, t)) in [(si[l], ti), (sj[l], tj)].into_iter().enumerate() {
-            let qcs = w[2 * l + side] * r[l];
-            let torque = qcs * cross;
-            let (a, b) = (qcs * nn, s * nn + t);
-            let d = a * b;
-            let off = [
-                a.y * b.z + a.z * b.y,
-                a.x * b.z + a.z * b.x,
-                a.x * b.y + a.y * b.x,
-            ];
-            for c in 0..3 {
-                out.torque[side][c][l] = torque[c];
-                out.love[side][c][l] = d[c];
-                out.love[side][3 + c][l] = off[c];
-            }
+            out.torque[k][c][l] = torque[c];
+            out.love[k][c][l] = d[c];
+            out.love[k][3 + c][l] = off[c];
         }
     }
 }

@@ -182,6 +182,12 @@ pub struct Workspace {
     /// Plane strain: σ_zz and σ_xx + σ_yy of each element before the
     /// gather's sweep (empty in 3D).
     plane_old: Vec<(f64, f64)>,
+    /// The pairs `0..sorted` are in order of their first elements (the
+    /// search appends its new pairs after them).
+    sorted: usize,
+    /// Per range of the gather's sweep: the pairs from `sorted` on that
+    /// touch its elements.
+    tails: Vec<Vec<u32>>,
     /// The ranges of the gather's pair sweep: one per thread unless set
     /// (tests set 0 to gather by elements always, and other counts to sweep
     /// in that many ranges however much their windows overlap).
@@ -223,6 +229,7 @@ impl Workspace {
             Vec::new()
         };
 
+        self.sorted = (1..np).find(|&p| pairs.i[p] < pairs.i[p - 1]).unwrap_or(np);
         let r0 = |p: usize| pairs.q_i[p] + pairs.q_j[p];
         self.w = (0..np)
             .flat_map(|p| {
@@ -1016,40 +1023,80 @@ impl Simulation {
     /// pair order), so the sums have the bits of [`kernels::element_sums`].
     /// The elements are split into one range per thread, each range
     /// sweeping the window of pairs its elements' lists span and adding
-    /// only to its own elements; returns false, having changed nothing, if
-    /// those windows overlap too much (many contacts, which are appended
-    /// out of the bonds' order) for the sweep to pay.
+    /// only to its own elements. Where the pairs the search appended after
+    /// the bonds (out of their order) stretch the windows to overlap by
+    /// more than a quarter of the pairs, each range sweeps the bonds' part
+    /// of its window and then a list of the appended pairs that touch it
+    /// (all of them after the window, so the order holds). Returns false,
+    /// having changed nothing, if even that sweeps too much to pay.
     fn gather_sweep(&mut self) -> bool {
         let n = self.elements.len();
         let np = self.pairs.len();
-        let ws = &self.ws;
-        let (start, inc) = (&ws.inc_start[..], &ws.inc[..]);
-        let parts = match ws.sweep_parts {
+        let parts = match self.ws.sweep_parts {
             Some(0) => return false,
             Some(parts) => parts,
             None if np >= 4 * MIN_LEN => rayon::current_num_threads().max(1),
             None => 1,
         };
-        let bounds: Vec<usize> = (0..=parts).map(|t| n * t / parts).collect();
-        // The window of pairs each range's incidence lists span.
-        let windows: Vec<(usize, usize)> = (0..parts)
-            .into_par_iter()
-            .map(|t| {
-                (bounds[t]..bounds[t + 1])
-                    .filter(|&k| start[k] < start[k + 1])
-                    .fold((usize::MAX, 0), |(lo, hi), k| {
-                        let first = (inc[start[k] as usize] >> 1) as usize;
-                        let last = (inc[start[k + 1] as usize - 1] >> 1) as usize;
-                        (lo.min(first), hi.max(last + 1))
-                    })
-            })
-            .collect();
-        let swept: usize = windows.iter().map(|&(lo, hi)| hi.saturating_sub(lo)).sum();
-        if parts > 1 && swept > np + np / 4 && ws.sweep_parts.is_none() {
-            return false;
-        }
+        let mut tails = std::mem::take(&mut self.ws.tails);
         let mut plane_old = std::mem::take(&mut self.ws.plane_old);
         let ws = &self.ws;
+        let (start, inc) = (&ws.inc_start[..], &ws.inc[..]);
+        let bounds: Vec<usize> = (0..=parts).map(|t| n * t / parts).collect();
+        // The window of pairs below `tail` that each range's incidence
+        // lists span, and the pairs swept in all.
+        let windows_below = |tail: usize| -> (Vec<(usize, usize)>, usize) {
+            let windows: Vec<(usize, usize)> = (0..parts)
+                .into_par_iter()
+                .map(|t| {
+                    (bounds[t]..bounds[t + 1]).fold((usize::MAX, 0), |(lo, hi), k| {
+                        let list = &inc[start[k] as usize..start[k + 1] as usize];
+                        let below = if tail < np {
+                            list.partition_point(|&c| ((c >> 1) as usize) < tail)
+                        } else {
+                            list.len()
+                        };
+                        if below == 0 {
+                            return (lo, hi);
+                        }
+                        let first = (list[0] >> 1) as usize;
+                        let last = (list[below - 1] >> 1) as usize;
+                        (lo.min(first), hi.max(last + 1))
+                    })
+                })
+                .collect();
+            let swept = windows.iter().map(|&(lo, hi)| hi.saturating_sub(lo)).sum();
+            (windows, swept)
+        };
+        let forced = ws.sweep_parts.is_some();
+        let pays = |swept: usize| parts == 1 || forced || swept <= np + np / 4;
+        tails.resize_with(parts, Vec::new);
+        tails.iter_mut().for_each(Vec::clear);
+        let (mut windows, swept) = windows_below(np);
+        // Where the pairs the search appended after the bonds (out of their
+        // order) stretch the windows too far, each range sweeps only the
+        // bonds' part and lists the appended pairs that touch it.
+        let tail = ws.sorted;
+        if (!pays(swept) || forced) && parts > 1 && tail < np {
+            let listed;
+            (windows, listed) = windows_below(tail);
+            let (pi, pj) = (&self.pairs.i[..], &self.pairs.j[..]);
+            tails.par_iter_mut().enumerate().for_each(|(t, list)| {
+                let mine = |k: u32| (bounds[t]..bounds[t + 1]).contains(&(k as usize));
+                list.extend(
+                    (tail..np)
+                        .filter(|&q| mine(pi[q]) || mine(pj[q]))
+                        .map(|q| q as u32),
+                );
+            });
+            if !pays(listed + tails.iter().map(Vec::len).sum::<usize>()) {
+                (self.ws.tails, self.ws.plane_old) = (tails, plane_old);
+                return false;
+            }
+        } else if !pays(swept) {
+            (self.ws.tails, self.ws.plane_old) = (tails, plane_old);
+            return false;
+        }
         let plane = self.dimension == Dimension::PlaneStrain;
         let p = &self.pairs;
         let consts = &ws.consts[..];
@@ -1083,6 +1130,7 @@ impl Simulation {
         }
         ranges.into_par_iter().for_each(|(t, st, f, m, bt, old)| {
             let (e0, (lo, hi)) = (bounds[t], windows[t]);
+            let listed = &tails[t][..];
             if plane {
                 for (o, s) in old.iter_mut().zip(st.iter()) {
                     *o = (s.0[2], s.0[0] + s.0[1]);
@@ -1093,37 +1141,46 @@ impl Simulation {
             m.fill(DVec3::ZERO);
             bt.fill(0.0);
             let mut terms = kernels::PairTerms::default();
+            // Pair q's terms (column l) added to the ends of it in the range.
+            let mut add = |terms: &kernels::PairTerms, l: usize, q: usize| {
+                let bonded = state[q] == PairState::Bonded;
+                for (side, k) in [(0, pi[q]), (1, pj[q])] {
+                    let Some(d) = (k as usize).checked_sub(e0).filter(|&d| d < st.len()) else {
+                        continue;
+                    };
+                    let fq = DVec3::new(terms.force[0][l], terms.force[1][l], terms.force[2][l]);
+                    if side == 0 {
+                        f[d] += fq;
+                    } else {
+                        f[d] -= fq;
+                    }
+                    let tq = &terms.torque[side];
+                    m[d] += DVec3::new(tq[0][l], tq[1][l], tq[2][l]);
+                    let lv = &terms.love[side];
+                    let s = &mut st[d].0;
+                    for c in 0..6 {
+                        s[c] += lv[c][l];
+                    }
+                    if bonded {
+                        bt[d] += lv[0][l] + lv[1][l] + lv[2][l];
+                    }
+                }
+            };
             let mut b0 = lo;
             while b0 < hi {
                 let len = (hi - b0).min(kernels::SWEEP);
                 kernels::pair_terms(&inp, b0, len, &mut terms);
                 for l in 0..len {
-                    let q = b0 + l;
-                    let bonded = state[q] == PairState::Bonded;
-                    for (side, k) in [(0, pi[q]), (1, pj[q])] {
-                        let Some(d) = (k as usize).checked_sub(e0).filter(|&d| d < st.len()) else {
-                            continue;
-                        };
-                        let fq =
-                            DVec3::new(terms.force[0][l], terms.force[1][l], terms.force[2][l]);
-                        if side == 0 {
-                            f[d] += fq;
-                        } else {
-                            f[d] -= fq;
-                        }
-                        let tq = &terms.torque[side];
-                        m[d] += DVec3::new(tq[0][l], tq[1][l], tq[2][l]);
-                        let lv = &terms.love[side];
-                        let s = &mut st[d].0;
-                        for c in 0..6 {
-                            s[c] += lv[c][l];
-                        }
-                        if bonded {
-                            bt[d] += lv[0][l] + lv[1][l] + lv[2][l];
-                        }
-                    }
+                    add(&terms, l, b0 + l);
                 }
                 b0 += len;
+            }
+            // Then the listed pairs, all after the window.
+            for at in listed.chunks(kernels::SWEEP) {
+                kernels::pair_terms_at(&inp, at, &mut terms);
+                for (l, &q) in at.iter().enumerate() {
+                    add(&terms, l, q as usize);
+                }
             }
             for d in 0..st.len() {
                 let k = e0 + d;
@@ -1152,6 +1209,7 @@ impl Simulation {
             }
         });
         self.ws.plane_old = plane_old;
+        self.ws.tails = tails;
         true
     }
 
@@ -1764,17 +1822,24 @@ mod tests {
 
     /// The step's gather as a sweep over the pairs gives the bits of the
     /// gather over the elements' incidences, in 3D and in plane strain, in
-    /// any number of ranges, with bonds breaking and contacts appended.
+    /// any number of ranges, with bonds breaking and contacts; and with the
+    /// last third of the pairs taken as appended by the search ("cut"), so
+    /// that the ranges list those pairs instead of sweeping them.
     #[test]
     fn the_pair_sweep_gives_the_bits_of_the_element_gather() {
         for lattice in [Lattice::Fcc, Lattice::Hexagonal] {
-            let run = |parts: usize| {
+            let run = |parts: usize, cut: bool| {
                 let mut s = rock_with(lattice, [false; 3]);
                 let plane = lattice == Lattice::Hexagonal;
                 assert_eq!(s.dimension == Dimension::PlaneStrain, plane);
                 s.ws.sweep_parts = Some(parts);
                 let mut out = Vec::new();
+                let mut listed = 0;
                 drive(&mut s, |s| {
+                    listed += s.ws.tails.iter().map(Vec::len).sum::<usize>();
+                    if cut {
+                        s.ws.sorted = s.ws.sorted.min(2 * s.pairs.len() / 3);
+                    }
                     let e = &s.elements;
                     let stress: Vec<f64> = e.stress.iter().flat_map(|x| x.0).collect();
                     out.push((
@@ -1784,17 +1849,25 @@ mod tests {
                         bits(&e.bond_trace),
                     ));
                 });
-                (out, s.broken_pairs, s.contacts)
+                (out, s.broken_pairs, s.contacts, listed)
             };
-            let (want, broken, contacts) = run(0);
+            let (want, broken, contacts, _) = run(0, false);
             assert!(
                 broken > 0 && contacts > 0,
                 "{lattice:?}: {broken} broken, {contacts} contacts"
             );
-            for parts in [1, 2, 5] {
-                let (got, ..) = run(parts);
+            for (parts, cut) in [(1, false), (2, false), (5, false), (2, true), (5, true)] {
+                let (got, _, _, listed) = run(parts, cut);
+                assert_eq!(
+                    listed > 0,
+                    cut,
+                    "{lattice:?}, {parts} ranges: {listed} listed"
+                );
                 for (step, (a, b)) in want.iter().zip(&got).enumerate() {
-                    assert!(a == b, "{lattice:?}, {parts} ranges: step {step} differs");
+                    assert!(
+                        a == b,
+                        "{lattice:?}, {parts} ranges, cut {cut}: step {step} differs"
+                    );
                 }
             }
         }
