@@ -424,6 +424,19 @@ pub fn element_forces(inp: &GatherIn, k: usize) -> (DVec3, DVec3) {
     (sums.force, sums.torque)
 }
 
+/// The Love term of one side, w r sym(n ⊗ (σ n + τ)), before the factor
+/// ½ of its off-diagonal part: its diagonal, and its doubled yz, xz, xy.
+#[inline(always)]
+fn love_term(qcs: f64, nn: DVec3, s: f64, t: DVec3) -> (DVec3, DVec3) {
+    let (a, b) = (qcs * nn, s * nn + t);
+    let off = DVec3::new(
+        a.y * b.z + a.z * b.y,
+        a.x * b.z + a.z * b.x,
+        a.x * b.y + a.y * b.x,
+    );
+    (a * b, off)
+}
+
 #[inline(always)]
 fn sums_impl<const LOVE: bool>(inp: &GatherIn, k: usize) -> ElementSums {
     let np = inp.area.len();
@@ -452,14 +465,9 @@ fn sums_impl<const LOVE: bool>(inp: &GatherIn, k: usize) -> ElementSums {
         torque += qcs * nn.cross(tsum);
         if LOVE {
             let (s, t) = if side_j { (sj[q], tj) } else { (si[q], ti) };
-            let (a, b) = (qcs * nn, s * nn + t);
-            let d = a * b;
+            let (d, o) = love_term(qcs, nn, s, t);
             diag += d;
-            off += DVec3::new(
-                a.y * b.z + a.z * b.y,
-                a.x * b.z + a.z * b.x,
-                a.x * b.y + a.y * b.x,
-            );
+            off += o;
             if state[q] == PairState::Bonded {
                 bonded_trace += d.x + d.y + d.z;
             }
@@ -481,8 +489,8 @@ pub const SWEEP: usize = 64;
 /// elements, before the factors ½ (one column per pair).
 #[derive(Clone, Debug)]
 pub struct PairTerms {
-    /// The force term of side i, S (σ_i + σ_j) n + S τ̄ (side j adds its
-    /// opposite).
+    /// The force term of side i, S ((σ_i + σ_j) n + τ_i + τ_j) (side j
+    /// adds its opposite).
     pub force: [[f64; SWEEP]; 3],
     /// The torque terms of sides i and j, w r n × (τ_i + τ_j).
     pub torque: [[[f64; SWEEP]; 3]; 2],
@@ -562,13 +570,7 @@ fn pair_term(
     for (k, (s, t, w)) in side.into_iter().enumerate() {
         let qcs = w * r;
         let torque = qcs * cross;
-        let (a, b) = (qcs * nn, s * nn + t);
-        let d = a * b;
-        let off = [
-            a.y * b.z + a.z * b.y,
-            a.x * b.z + a.z * b.x,
-            a.x * b.y + a.y * b.x,
-        ];
+        let (d, off) = love_term(qcs, nn, s, t);
         for c in 0..3 {
             out.torque[k][c][l] = torque[c];
             out.love[k][c][l] = d[c];
