@@ -404,6 +404,23 @@ pub struct ElementSums {
     pub bonded_trace: f64,
 }
 
+impl ElementSums {
+    /// The sums from sums of the terms before their factors ½: the force,
+    /// the torque, the Love sum's diagonal and its doubled off-diagonal yz,
+    /// xz, xy (a product by ½ is exact away from the subnormal range, so
+    /// these have the bits of sums of the halved terms).
+    #[inline(always)]
+    pub fn halved(force: DVec3, torque: DVec3, diag: DVec3, off: DVec3, bonded_trace: f64) -> Self {
+        let off = 0.5 * off;
+        ElementSums {
+            love: Sym([diag.x, diag.y, diag.z, off.x, off.y, off.z]),
+            force: 0.5 * force,
+            torque: 0.5 * torque,
+            bonded_trace,
+        }
+    }
+}
+
 /// Stage 8 for element `k`: its Love sum, force, torque and bonded trace
 /// over its incidences, in the order of its incidence list, with the
 /// tractions σ n + τ of both sides worked out from the pair stresses.
@@ -444,9 +461,7 @@ fn sums_impl<const LOVE: bool>(inp: &GatherIn, k: usize) -> ElementSums {
     let (si, sj) = (&inp.sigma_i[..np], &inp.sigma_j[..np]);
     let (taui, tauj, state) = (&inp.tau_i[..np], &inp.tau_j[..np], &inp.state[..np]);
     // The factors ½ of the force, the torque and the Love sum's off-diagonal
-    // terms are taken once, at the end: a product by ½ is exact (away from
-    // the subnormal range), so the sums have the bits of sums of the halved
-    // terms.
+    // terms are taken once, at the end (`ElementSums::halved`).
     let (mut force, mut torque) = (DVec3::ZERO, DVec3::ZERO);
     let (mut diag, mut off) = (DVec3::ZERO, DVec3::ZERO);
     let mut bonded_trace = 0.0;
@@ -473,13 +488,7 @@ fn sums_impl<const LOVE: bool>(inp: &GatherIn, k: usize) -> ElementSums {
             }
         }
     }
-    let off = 0.5 * off;
-    ElementSums {
-        love: Sym([diag.x, diag.y, diag.z, off.x, off.y, off.z]),
-        force: 0.5 * force,
-        torque: 0.5 * torque,
-        bonded_trace,
-    }
+    ElementSums::halved(force, torque, diag, off, bonded_trace)
 }
 
 /// Pairs per block of the gather's pair sweep ([`pair_terms`]).

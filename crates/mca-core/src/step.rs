@@ -289,6 +289,33 @@ fn gather_in<'a>(ws: &'a Workspace, p: &'a Pairs) -> kernels::GatherIn<'a> {
     }
 }
 
+/// An element's new stress, force, torque and bonded trace from its sums
+/// and volume; in plane strain (`plane`: ν, and σ_zz and σ_xx + σ_yy before)
+/// the motion stays in the plane and σ_zz follows the in-plane trace.
+#[inline(always)]
+fn element_result(
+    sums: &kernels::ElementSums,
+    vol: f64,
+    plane: Option<(f64, f64, f64)>,
+) -> (Sym, DVec3, DVec3, f64) {
+    let (mut force, mut torque) = (sums.force, sums.torque);
+    let mut sig = sums.love.scale(1.0 / vol);
+    if let Some((nu, zz, tr_old)) = plane {
+        (force, torque) = in_plane(force, torque);
+        sig.0[2] = zz + nu * (sig.0[0] + sig.0[1] - tr_old);
+    }
+    (sig, force, torque, sums.bonded_trace / vol)
+}
+
+/// A force and torque that keep the motion in the plane (plane strain).
+#[inline(always)]
+fn in_plane(mut force: DVec3, mut torque: DVec3) -> (DVec3, DVec3) {
+    force.z = 0.0;
+    torque.x = 0.0;
+    torque.y = 0.0;
+    (force, torque)
+}
+
 #[inline(always)]
 fn side_params(consts: &[ElasticConstants], mi: u16, mj: u16, q_i: f64, q_j: f64) -> SideParams {
     let (a, b) = (&consts[mi as usize], &consts[mj as usize]);
@@ -949,15 +976,6 @@ impl Simulation {
         let consts = &ws.consts[..];
         let e = &mut self.elements;
         let (vol, mat) = (&e.volume[..], &e.material[..]);
-        // In plane strain the motion stays in the plane.
-        let planar = |(mut force, mut torque): (DVec3, DVec3)| {
-            if plane {
-                force.z = 0.0;
-                torque.x = 0.0;
-                torque.y = 0.0;
-            }
-            (force, torque)
-        };
         // Element k's new stress, force, torque and bonded trace, from its
         // stress before (for σ_zz in plane strain); None if none changed.
         #[allow(clippy::type_complexity)]
@@ -968,22 +986,23 @@ impl Simulation {
                 if !near[k] {
                     return None;
                 }
-                let (force, torque) = planar(kernels::element_forces(&inp, k));
+                let (mut force, mut torque) = kernels::element_forces(&inp, k);
+                if plane {
+                    (force, torque) = in_plane(force, torque);
+                }
                 return Some((*st, force, torque, bt));
             }
-            let sums = kernels::element_sums(&inp, k);
-            let (force, torque) = planar((sums.force, sums.torque));
-            let mut sig = sums.love.scale(1.0 / vol[k]);
-            if plane {
-                let nu = if elastic_zz {
-                    consts[mat[k] as usize].nu
-                } else {
-                    0.0
-                };
-                let tr_old = st.0[0] + st.0[1];
-                sig.0[2] = st.0[2] + nu * (sig.0[0] + sig.0[1] - tr_old);
-            }
-            Some((sig, force, torque, sums.bonded_trace / vol[k]))
+            let nu = if elastic_zz {
+                consts[mat[k] as usize].nu
+            } else {
+                0.0
+            };
+            let before = plane.then(|| (nu, st.0[2], st.0[0] + st.0[1]));
+            Some(element_result(
+                &kernels::element_sums(&inp, k),
+                vol[k],
+                before,
+            ))
         };
         match only {
             None => (
@@ -1072,7 +1091,12 @@ impl Simulation {
         let pays = |swept: usize| parts == 1 || forced || swept <= np + np / 4;
         tails.resize_with(parts, Vec::new);
         tails.iter_mut().for_each(Vec::clear);
-        let (mut windows, swept) = windows_below(np);
+        // One range's window is all the pairs: each is some element's.
+        let (mut windows, swept) = if parts == 1 {
+            (vec![(0, np)], np)
+        } else {
+            windows_below(np)
+        };
         // Where the pairs the search appended after the bonds (out of their
         // order) stretch the windows too far, each range sweeps only the
         // bonds' part and lists the appended pairs that touch it.
@@ -1114,19 +1138,22 @@ impl Simulation {
         plane_old.resize(if plane { n } else { 0 }, (0.0, 0.0));
         let mut olds = &mut plane_old[..];
         let mut ranges = Vec::with_capacity(parts);
+        // The first `len` of what `rest` holds, leaving it the others.
+        fn front<'a, T>(rest: &mut &'a mut [T], len: usize) -> &'a mut [T] {
+            let (a, b) = std::mem::take(rest).split_at_mut(len);
+            *rest = b;
+            a
+        }
         for t in 0..parts {
             let len = bounds[t + 1] - bounds[t];
-            let (a, rest) = std::mem::take(&mut stress).split_at_mut(len);
-            stress = rest;
-            let (b, rest) = std::mem::take(&mut force).split_at_mut(len);
-            force = rest;
-            let (c, rest) = std::mem::take(&mut torque).split_at_mut(len);
-            torque = rest;
-            let (d, rest) = std::mem::take(&mut trace).split_at_mut(len);
-            trace = rest;
-            let (o, rest) = std::mem::take(&mut olds).split_at_mut(if plane { len } else { 0 });
-            olds = rest;
-            ranges.push((t, a, b, c, d, o));
+            ranges.push((
+                t,
+                front(&mut stress, len),
+                front(&mut force, len),
+                front(&mut torque, len),
+                front(&mut trace, len),
+                front(&mut olds, if plane { len } else { 0 }),
+            ));
         }
         ranges.into_par_iter().for_each(|(t, st, f, m, bt, old)| {
             let (e0, (lo, hi)) = (bounds[t], windows[t]);
@@ -1184,28 +1211,14 @@ impl Simulation {
             }
             for d in 0..st.len() {
                 let k = e0 + d;
-                let (mut fk, mut mk) = (0.5 * f[d], 0.5 * m[d]);
-                if plane {
-                    fk.z = 0.0;
-                    mk.x = 0.0;
-                    mk.y = 0.0;
-                }
                 let raw = st[d].0;
-                let love = Sym([
-                    raw[0],
-                    raw[1],
-                    raw[2],
-                    0.5 * raw[3],
-                    0.5 * raw[4],
-                    0.5 * raw[5],
-                ]);
-                let mut sig = love.scale(1.0 / vol[k]);
-                if plane {
-                    let nu = consts[mat[k] as usize].nu;
-                    let (zz, tr_old) = old[d];
-                    sig.0[2] = zz + nu * (sig.0[0] + sig.0[1] - tr_old);
-                }
-                (st[d], f[d], m[d], bt[d]) = (sig, fk, mk, bt[d] / vol[k]);
+                let (diag, off) = (
+                    DVec3::new(raw[0], raw[1], raw[2]),
+                    DVec3::new(raw[3], raw[4], raw[5]),
+                );
+                let sums = kernels::ElementSums::halved(f[d], m[d], diag, off, bt[d]);
+                let before = plane.then(|| (consts[mat[k] as usize].nu, old[d].0, old[d].1));
+                (st[d], f[d], m[d], bt[d]) = element_result(&sums, vol[k], before);
             }
         });
         self.ws.plane_old = plane_old;
