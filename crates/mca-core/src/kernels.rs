@@ -17,10 +17,53 @@ use crate::material::ElasticConstants;
 use crate::math::Sym;
 use crate::state::PairState;
 use glam::DVec3;
+
 use std::sync::atomic::{AtomicU8, Ordering};
 
 /// Pairs per chunk: the unit of the kernels and of the parallel split.
 pub const CHUNK: usize = 256;
+
+/// Lanes of one chunk that a kernel gathers its inputs into, at most.
+const LANES: usize = 12;
+
+/// The lanes of a kernel's gathered inputs.
+type Lanes = [[f64; CHUNK]; LANES];
+
+thread_local! {
+    /// Each thread's lanes, kept from call to call: local arrays would be
+    /// zeroed at every call (24 KiB a chunk, which `perf` showed as 1.5–3%
+    /// of a step in `memset`), and every lane a kernel reads it has written
+    /// in the same call.
+    static SCRATCH: std::cell::Cell<Option<Box<Lanes>>> = const { std::cell::Cell::new(None) };
+}
+
+/// This thread's lanes, lent to a kernel for one call (allocated at a
+/// thread's first call, or again after a call that panicked). The loops
+/// run in the kernel's own body, built for its instruction set; a closure
+/// passed to the thread-local's accessor would be built for the baseline.
+struct Scratch(Option<Box<Lanes>>);
+
+impl Scratch {
+    #[inline(always)]
+    fn lend() -> Scratch {
+        let lanes = SCRATCH.with(std::cell::Cell::take);
+        Scratch(Some(
+            lanes.unwrap_or_else(|| Box::new([[0.0; CHUNK]; LANES])),
+        ))
+    }
+
+    #[inline(always)]
+    fn lanes(&mut self) -> &mut Lanes {
+        self.0.as_mut().expect("lent until dropped")
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let lanes = self.0.take();
+        SCRATCH.with(|s| s.set(lanes));
+    }
+}
 
 /// The instruction sets the kernels are compiled for, in increasing order.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
@@ -198,12 +241,11 @@ fn kinematics_loop<const BOOK: bool>(inp: &KinematicsIn, out: KinematicsOut) {
         Some(de) => &mut de[..len],
         None => &mut [],
     };
+    let mut scratch = Scratch::lend();
+    let lanes = scratch.lanes();
     // Gather: the new centre vectors, both spins and both shear moduli.
-    let mut d = [[0.0f64; CHUNK]; 3];
-    let mut wi = [[0.0f64; CHUNK]; 3];
-    let mut wj = [[0.0f64; CHUNK]; 3];
-    let mut gi = [0.0f64; CHUNK];
-    let mut gj = [0.0f64; CHUNK];
+    let [d0, d1, d2, wi0, wi1, wi2, wj0, wj1, wj2, gi, gj, _] = lanes;
+    let (d, wi, wj) = ([d0, d1, d2], [wi0, wi1, wi2], [wj0, wj1, wj2]);
     for l in 0..len {
         let (i, j) = (pi[l] as usize, pj[l] as usize);
         let mut x = inp.pos[j] - inp.pos[i];
@@ -314,15 +356,10 @@ fn normal_impl(inp: &NormalIn, sigma: &mut [f64], lost: &mut [f64]) {
     let (pi, pj) = (&inp.i[..len], &inp.j[..len]);
     let (qi, qj) = (&inp.q_i[..len], &inp.q_j[..len]);
     let (si, sj, dr) = (&inp.sigma_i[..len], &inp.sigma_j[..len], &inp.dr[..len]);
+    let mut scratch = Scratch::lend();
+    let lanes = scratch.lanes();
     // Gather both elements' mean increments and constants.
-    let mut dmi = [0.0f64; CHUNK];
-    let mut dmj = [0.0f64; CHUNK];
-    let mut gi = [0.0f64; CHUNK];
-    let mut gj = [0.0f64; CHUNK];
-    let mut di = [0.0f64; CHUNK];
-    let mut dj = [0.0f64; CHUNK];
-    let mut mbi = [0.0f64; CHUNK];
-    let mut mbj = [0.0f64; CHUNK];
+    let [dmi, dmj, gi, gj, di, dj, mbi, mbj, ..] = lanes;
     for l in 0..len {
         let (i, j) = (pi[l] as usize, pj[l] as usize);
         dmi[l] = inp.dm[i];
@@ -619,8 +656,11 @@ fn equivalent_impl(
         &psi[..len],
         &mut mean[..len],
     );
-    let mut si = [[0.0f64; CHUNK]; 6];
-    let mut sj = [[0.0f64; CHUNK]; 6];
+    let mut scratch = Scratch::lend();
+    let lanes = scratch.lanes();
+    let [si0, si1, si2, si3, si4, si5, sj0, sj1, sj2, sj3, sj4, sj5] = lanes;
+    let si = [si0, si1, si2, si3, si4, si5];
+    let sj = [sj0, sj1, sj2, sj3, sj4, sj5];
     for l in 0..len {
         let (a, b) = (stress[pi[l] as usize].0, stress[pj[l] as usize].0);
         for c in 0..6 {
@@ -732,6 +772,78 @@ mod tests {
             assert_eq!(bits(&got), bits(&want), "element {k}");
             let (f, t) = element_forces(&inp, k);
             assert_eq!((f, t), (want.force, want.torque));
+        }
+    }
+
+    /// The kernels' lanes are kept from call to call, unzeroed: a call must
+    /// give the bits it gives on a fresh thread, whatever the calls before
+    /// it on its thread left there (here the normal split, whose lanes of
+    /// the bond means are written only when it books the energy of
+    /// equalizing).
+    #[test]
+    fn a_kernel_reads_only_the_lanes_it_wrote_in_the_same_call() {
+        let consts = [(12e9, 20e9), (30e9, 45e9)].map(|(g, k)| ElasticConstants {
+            g,
+            k,
+            d: 1.0 - 2.0 * g / (3.0 * k),
+            nu: 0.25,
+            contact_modulus: 2.0 * g,
+            friction: 0.5,
+        });
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let mut vals = |n: usize, scale: f64| -> Vec<f64> {
+            (0..n).map(|_| rng.gen_range(-1.0..1.0) * scale).collect()
+        };
+        // Two sets of inputs for a full chunk over 6 elements.
+        let inputs: Vec<_> = (0..2)
+            .map(|_| {
+                (
+                    vals(6, 1e6),
+                    vals(6, 1e6),
+                    vals(CHUNK, 1e-3)
+                        .iter()
+                        .map(|q| q.abs() + 1e-4)
+                        .collect::<Vec<_>>(),
+                    vals(CHUNK, 1e-3)
+                        .iter()
+                        .map(|q| q.abs() + 1e-4)
+                        .collect::<Vec<_>>(),
+                    vals(CHUNK, 5e6),
+                    vals(CHUNK, 5e6),
+                    vals(CHUNK, 1e-6),
+                )
+            })
+            .collect();
+        let material = [0u16, 1, 0, 1, 1, 0];
+        let i: Vec<u32> = (0..CHUNK as u32).map(|l| l % 6).collect();
+        let j: Vec<u32> = (0..CHUNK as u32).map(|l| (l * 5 + 1) % 6).collect();
+        let area = vec![1e-6; CHUNK];
+        let split = |set: usize, len: usize, book: bool| -> Vec<u64> {
+            let (dm, bond_mean, q_i, q_j, sigma_i, sigma_j, dr) = &inputs[set];
+            let inp = NormalIn {
+                dm,
+                material: &material,
+                consts: &consts,
+                i: &i,
+                j: &j,
+                q_i,
+                q_j,
+                sigma_i,
+                sigma_j,
+                dr,
+                equalize: book.then_some((&bond_mean[..], &area[..])),
+            };
+            let (mut sigma, mut lost) = (vec![0.0; len], vec![0.0; len]);
+            normal_split(&inp, &mut sigma, if book { &mut lost } else { &mut [] });
+            sigma.iter().chain(&lost).map(|x| x.to_bits()).collect()
+        };
+        for book in [false, true] {
+            let fresh = std::thread::scope(|s| s.spawn(|| split(1, 5, book)).join().unwrap());
+            assert!(fresh.iter().any(|&b| b != 0));
+            // After full chunks of the other inputs, booked and not.
+            split(0, CHUNK, true);
+            split(0, CHUNK, false);
+            assert_eq!(split(1, 5, book), fresh, "booked: {book}");
         }
     }
 }
