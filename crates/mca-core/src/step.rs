@@ -850,8 +850,12 @@ impl Simulation {
                 kernels::normal_split(&inp, &mut bond[..len], &mut lost[..len]);
                 for l in 0..len {
                     let k = k0 + l;
-                    let (i, j) = (pi[k] as usize, pj[k] as usize);
-                    let (mi, mj) = (mat[i], mat[j]);
+                    // The elements and materials of a pair, which a bond's
+                    // law does not need (looked up only by the others).
+                    let ends = || {
+                        let (i, j) = (pi[k] as usize, pj[k] as usize);
+                        (i, j, mat[i], mat[j])
+                    };
                     match state[k] {
                         PairState::Bonded => {
                             // Sides left unequal by a one-sided plastic
@@ -864,6 +868,7 @@ impl Simulation {
                             sj[l] = bond[l];
                         }
                         PairState::Breaking => {
+                            let (i, j, mi, mj) = ends();
                             // K3: the bond law, then its capacity capped by
                             // φ = 1 − (t − t₀)/t_br: σ̄ ≤ φσ₀ (compression
                             // is not capped), |τ̄| ≤ φτ₀ + μ max(−σ̄, 0).
@@ -904,6 +909,7 @@ impl Simulation {
                                 .expect("breaking pairs have an energy buffer")[l] = energy;
                         }
                         PairState::Contact => {
+                            let (_, _, mi, mj) = ends();
                             let (a, b) = (&consts[mi as usize], &consts[mj as usize]);
                             let r0 = qi[k] + qj[k];
                             let h = r[k] - r0;
