@@ -99,13 +99,5 @@ fn main() {
         n,
         (n * steps) as f64 / el / 1e6
     );
-    for (name, t) in mca_core::step::STAGE_NAMES
-        .iter()
-        .zip(sim.timers().total.iter())
-    {
-        println!(
-            "{name:>22}: {:8.2} ns/element-step",
-            t.as_secs_f64() / (n * steps) as f64 * 1e9
-        );
-    }
+    print!("{}", sim.timers().per_element_step((n * steps) as f64));
 }

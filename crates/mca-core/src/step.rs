@@ -128,6 +128,19 @@ pub struct StageTimers {
 }
 
 impl StageTimers {
+    /// One line per stage: its name and its time per element-step [ns]
+    /// over `element_steps` (what the profiling examples print).
+    pub fn per_element_step(&self, element_steps: f64) -> String {
+        STAGE_NAMES
+            .iter()
+            .zip(self.total)
+            .map(|(name, t)| {
+                let ns = t.as_secs_f64() / element_steps * 1e9;
+                format!("{name:>22}: {ns:8.2} ns/element-step\n")
+            })
+            .collect()
+    }
+
     fn add(&mut self, k: usize, since: &mut Instant) {
         let now = Instant::now();
         self.total[k] += now - *since;
@@ -1802,6 +1815,20 @@ mod tests {
     /// pairs' elements) leave every element as a full gather of its pairs
     /// would: same bits, step after step, with few and with many elements
     /// yielding.
+    #[test]
+    fn stage_times_per_element_step_are_listed_by_name() {
+        let mut t = StageTimers::default();
+        t.total[stage::GATHER] = Duration::from_millis(3);
+        let text = t.per_element_step(2e6);
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines.len(), STAGE_NAMES.len());
+        assert_eq!(
+            lines[stage::GATHER],
+            "        element gather:     1.50 ns/element-step"
+        );
+        assert_eq!(lines[0], "            kick+drift:     0.00 ns/element-step");
+    }
+
     #[test]
     fn partial_regathers_match_a_full_gather() {
         let mut s = rock();

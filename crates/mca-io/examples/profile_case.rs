@@ -40,10 +40,5 @@ fn main() {
         "{case}: {n} elements, {steps} steps, {:.3} M element-steps/s",
         (n * steps) as f64 / wall / 1e6
     );
-    for (name, t) in mca_core::step::STAGE_NAMES.iter().zip(sim.timers().total) {
-        println!(
-            "{name:>22}: {:8.2} ns/element-step",
-            t.as_secs_f64() / (n * steps) as f64 * 1e9
-        );
-    }
+    print!("{}", sim.timers().per_element_step((n * steps) as f64));
 }
