@@ -17,7 +17,6 @@ use crate::material::ElasticConstants;
 use crate::math::Sym;
 use crate::state::PairState;
 use glam::DVec3;
-
 use std::sync::atomic::{AtomicU8, Ordering};
 
 /// Pairs per chunk: the unit of the kernels and of the parallel split.
@@ -31,9 +30,9 @@ type Lanes = [[f64; CHUNK]; LANES];
 
 thread_local! {
     /// Each thread's lanes, kept from call to call: local arrays would be
-    /// zeroed at every call (24 KiB a chunk, which `perf` showed as 1.5–3%
-    /// of a step in `memset`), and every lane a kernel reads it has written
-    /// in the same call.
+    /// zeroed at every call (up to 24 KiB a chunk; `memset` was 1.4–2.7%
+    /// of a step's samples in `perf`), and every lane a kernel reads it
+    /// has written in the same call.
     static SCRATCH: std::cell::Cell<Option<Box<Lanes>>> = const { std::cell::Cell::new(None) };
 }
 

@@ -1810,11 +1810,8 @@ mod tests {
         bits(&v.iter().flat_map(|x| x.to_array()).collect::<Vec<_>>())
     }
 
-    /// The gathers after a plastic return (the yielded elements in full,
-    /// their neighbours' forces only) and after fracture (the changed
-    /// pairs' elements) leave every element as a full gather of its pairs
-    /// would: same bits, step after step, with few and with many elements
-    /// yielding.
+    /// The profiling examples' table: a line per stage, in the order of
+    /// the names, each its time over the element-steps in ns.
     #[test]
     fn stage_times_per_element_step_are_listed_by_name() {
         let mut t = StageTimers::default();
@@ -1829,6 +1826,11 @@ mod tests {
         assert_eq!(lines[0], "            kick+drift:     0.00 ns/element-step");
     }
 
+    /// The gathers after a plastic return (the yielded elements in full,
+    /// their neighbours' forces only) and after fracture (the changed
+    /// pairs' elements) leave every element as a full gather of its pairs
+    /// would: same bits, step after step, with few and with many elements
+    /// yielding.
     #[test]
     fn partial_regathers_match_a_full_gather() {
         let mut s = rock();
