@@ -192,6 +192,10 @@ pub struct Workspace {
     /// Per element: whether it has a pair with an element that yielded in
     /// this step's plastic return.
     near: Vec<bool>,
+    /// Per element: its bonds' own mean stress, for the normal corrector
+    /// and the plastic return (each fills it anew; empty without
+    /// plasticity).
+    bond_means: Vec<f64>,
     /// Plane strain: σ_zz and σ_xx + σ_yy of each element before the
     /// gather's sweep (empty in 3D).
     plane_old: Vec<(f64, f64)>,
@@ -818,10 +822,13 @@ impl Simulation {
             }
         };
         // Only a one-sided plastic correction leaves the sides unequal.
-        let bond_means: Option<Vec<f64>> = self
-            .ws
-            .has_plasticity
-            .then(|| (0..mat.len()).into_par_iter().map(bond_mean).collect());
+        let mut bond_means = std::mem::take(&mut self.ws.bond_means);
+        if self.ws.has_plasticity {
+            bond_means.resize(mat.len(), 0.0);
+            (bond_means.par_iter_mut().with_min_len(MIN_LEN).enumerate())
+                .for_each(|(k, b)| *b = bond_mean(k));
+        }
+        let bond_means_in = self.ws.has_plasticity.then_some(&bond_means[..]);
         let np = self.pairs.len();
         let p = &mut self.pairs;
         let ws = &mut self.ws;
@@ -858,7 +865,7 @@ impl Simulation {
                     sigma_i: si,
                     sigma_j: sj,
                     dr: &dr[k0..],
-                    equalize: bond_means.as_deref().map(|b| (b, &area[k0..])),
+                    equalize: bond_means_in.map(|b| (b, &area[k0..])),
                 };
                 kernels::normal_split(&inp, &mut bond[..len], &mut lost[..len]);
                 for l in 0..len {
@@ -962,6 +969,7 @@ impl Simulation {
                     }
                 }
             });
+        self.ws.bond_means = bond_means;
         if self.ws.has_plasticity {
             // Equalization of sides (after plastic corrections) and the
             // pass-A tangential equalization share the buffer with friction.
@@ -1353,7 +1361,10 @@ impl Simulation {
                 .collect()
         });
         self.ws.near = near;
-        let bond_means: Vec<f64> = (0..n).into_par_iter().map(|k| self.bond_mean(k)).collect();
+        let mut bond_means = std::mem::take(&mut self.ws.bond_means);
+        bond_means.resize(n, 0.0);
+        (bond_means.par_iter_mut().with_min_len(MIN_LEN).enumerate())
+            .for_each(|(k, b)| *b = self.bond_mean(k));
         let e = &self.elements;
         let p = &mut self.pairs;
         let (pi, pj, qi, qj, area, state) = (&p.i, &p.j, &p.q_i, &p.q_j, &p.area, &p.state);
@@ -1424,6 +1435,7 @@ impl Simulation {
                 sum
             }
         };
+        self.ws.bond_means = bond_means;
         true
     }
 
