@@ -136,12 +136,32 @@ impl Window {
     /// [`Window::chi`] at the end of the step of `c`.
     #[inline]
     pub fn chi_clocked(&self, c: &StepClock, t_inc: f64) -> f64 {
+        // One copy of the sum per slot the step ends in (the same for
+        // every pair of a step), so that no pair works out ring indices.
+        const _: () = assert!(SLOTS == 8, "one arm per slot");
+        let sum = match c.cur {
+            0 => self.ring_sum::<0>(c.phase),
+            1 => self.ring_sum::<1>(c.phase),
+            2 => self.ring_sum::<2>(c.phase),
+            3 => self.ring_sum::<3>(c.phase),
+            4 => self.ring_sum::<4>(c.phase),
+            5 => self.ring_sum::<5>(c.phase),
+            6 => self.ring_sum::<6>(c.phase),
+            _ => self.ring_sum::<7>(c.phase),
+        };
+        sum / t_inc
+    }
+
+    /// The window's integral of [`Window::chi`] with the current slot
+    /// `CUR` and `phase` into it: the partial slot, the full ones behind
+    /// it, newest first, and the part of the oldest still inside.
+    #[inline(always)]
+    fn ring_sum<const CUR: usize>(&self, phase: f64) -> f64 {
         let mut sum = self.partial as f64;
         for m in 1..SLOTS {
-            sum += self.slots[(c.cur + SLOTS - m) % SLOTS] as f64;
+            sum += self.slots[(CUR + SLOTS - m) % SLOTS] as f64;
         }
-        sum += (1.0 - c.phase) * self.slots[c.cur] as f64;
-        sum / t_inc
+        sum + (1.0 - phase) * self.slots[CUR] as f64
     }
 
     /// The integral over the last `len` ≤ [`SLOTS`]·`slot` before `t` of a
@@ -242,6 +262,36 @@ mod tests {
         assert!((w.slots[2] - 2.0).abs() < 1e-6 && (w.partial - 1.6).abs() < 1e-6);
         // The last 2.5 s hold 2 × 2.5.
         assert!((w.integral(3.8, 2.5, slot) - 5.0).abs() < 1e-5);
+    }
+
+    /// The clocked forms, which a constant incubation time uses, give the
+    /// bits of `add` and `chi`: steps ending in every slot of the ring,
+    /// within a slot, across one boundary and across several.
+    #[test]
+    fn the_clocked_window_gives_the_bits_of_the_plain_one() {
+        let t_inc = 10e-6;
+        let slot = t_inc / SLOTS as f64;
+        let (mut plain, mut clocked) = (Window::default(), Window::default());
+        let mut t = 0.0;
+        let mut ends = [0usize; SLOTS];
+        let mut crossings = [0usize; 3];
+        for k in 0..400 {
+            // A step a fraction of a slot long, or 0.9 to 2.7 slots.
+            let dt = slot * [0.13, 0.31, 0.9, 0.07, 2.7][k % 5];
+            let g = 0.5 + 0.37 * (k as f64 * 0.61).sin();
+            let c = StepClock::new(t, dt, t_inc);
+            plain.add(g, t, dt, slot);
+            clocked.add_clocked(g, &c);
+            assert_eq!(plain, clocked, "step {k}");
+            let (a, b) = (plain.chi(t + dt, t_inc), clocked.chi_clocked(&c, t_inc));
+            assert_eq!(a.to_bits(), b.to_bits(), "step {k}");
+            ends[c.cur] += 1;
+            let boundaries = ((t + dt) / slot).floor() - (t / slot).floor();
+            crossings[(boundaries as usize).min(2)] += 1;
+            t += dt;
+        }
+        assert!(ends.iter().all(|&e| e > 0), "slots ended in: {ends:?}");
+        assert!(crossings.iter().all(|&c| c > 0), "crossings: {crossings:?}");
     }
 
     /// Feed a linear ramp and find the crossing; compare with the closed form.
