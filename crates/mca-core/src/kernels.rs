@@ -793,20 +793,15 @@ mod tests {
         let mut vals = |n: usize, scale: f64| -> Vec<f64> {
             (0..n).map(|_| rng.gen_range(-1.0..1.0) * scale).collect()
         };
+        let positive = |v: Vec<f64>| -> Vec<f64> { v.iter().map(|q| q.abs() + 1e-4).collect() };
         // Two sets of inputs for a full chunk over 6 elements.
         let inputs: Vec<_> = (0..2)
             .map(|_| {
                 (
                     vals(6, 1e6),
                     vals(6, 1e6),
-                    vals(CHUNK, 1e-3)
-                        .iter()
-                        .map(|q| q.abs() + 1e-4)
-                        .collect::<Vec<_>>(),
-                    vals(CHUNK, 1e-3)
-                        .iter()
-                        .map(|q| q.abs() + 1e-4)
-                        .collect::<Vec<_>>(),
+                    positive(vals(CHUNK, 1e-3)),
+                    positive(vals(CHUNK, 1e-3)),
                     vals(CHUNK, 5e6),
                     vals(CHUNK, 5e6),
                     vals(CHUNK, 1e-6),

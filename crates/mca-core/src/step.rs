@@ -672,6 +672,14 @@ impl Simulation {
         }
     }
 
+    /// Every element's bond mean stress ([`Simulation::bond_mean`]) into
+    /// `out` (the workspace's buffer, lent).
+    fn fill_bond_means(&self, out: &mut Vec<f64>) {
+        out.resize(self.elements.len(), 0.0);
+        (out.par_iter_mut().with_min_len(MIN_LEN).enumerate())
+            .for_each(|(k, b)| *b = self.bond_mean(k));
+    }
+
     /// Stage 3: pair kinematics, objective rotation and the tangential law
     /// ([`kernels::pair_kinematics`] over chunks of pairs).
     fn pair_kinematics(&mut self) {
@@ -824,9 +832,7 @@ impl Simulation {
         // Only a one-sided plastic correction leaves the sides unequal.
         let mut bond_means = std::mem::take(&mut self.ws.bond_means);
         if self.ws.has_plasticity {
-            bond_means.resize(mat.len(), 0.0);
-            (bond_means.par_iter_mut().with_min_len(MIN_LEN).enumerate())
-                .for_each(|(k, b)| *b = bond_mean(k));
+            self.fill_bond_means(&mut bond_means);
         }
         let bond_means_in = self.ws.has_plasticity.then_some(&bond_means[..]);
         let np = self.pairs.len();
@@ -1128,7 +1134,7 @@ impl Simulation {
         // order) stretch the windows too far, each range sweeps only the
         // bonds' part and lists the appended pairs that touch it.
         let tail = ws.sorted;
-        if (!pays(swept) || forced) && parts > 1 && tail < np {
+        let sweeps = if (!pays(swept) || forced) && parts > 1 && tail < np {
             let listed;
             (windows, listed) = windows_below(tail);
             let (pi, pj) = (&self.pairs.i[..], &self.pairs.j[..]);
@@ -1140,11 +1146,11 @@ impl Simulation {
                         .map(|q| q as u32),
                 );
             });
-            if !pays(listed + tails.iter().map(Vec::len).sum::<usize>()) {
-                (self.ws.tails, self.ws.plane_old) = (tails, plane_old);
-                return false;
-            }
-        } else if !pays(swept) {
+            pays(listed + tails.iter().map(Vec::len).sum::<usize>())
+        } else {
+            pays(swept)
+        };
+        if !sweeps {
             (self.ws.tails, self.ws.plane_old) = (tails, plane_old);
             return false;
         }
@@ -1362,9 +1368,7 @@ impl Simulation {
         });
         self.ws.near = near;
         let mut bond_means = std::mem::take(&mut self.ws.bond_means);
-        bond_means.resize(n, 0.0);
-        (bond_means.par_iter_mut().with_min_len(MIN_LEN).enumerate())
-            .for_each(|(k, b)| *b = self.bond_mean(k));
+        self.fill_bond_means(&mut bond_means);
         let e = &self.elements;
         let p = &mut self.pairs;
         let (pi, pj, qi, qj, area, state) = (&p.i, &p.j, &p.q_i, &p.q_j, &p.area, &p.state);

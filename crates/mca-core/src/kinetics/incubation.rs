@@ -66,13 +66,37 @@ impl Window {
         let s = x.floor();
         let phase = x - s;
         let cur = (s as i64).rem_euclid(SLOTS as i64) as usize;
+        self.window_sum(cur, phase) / t_inc
+    }
+
+    /// The window's integral with the current slot `cur` and `phase` into
+    /// it: the partial slot, the full ones behind it, newest first, and the
+    /// part of the oldest still inside (it sits where the current one will
+    /// be stored). One copy of the sum per slot, so that no pair works out
+    /// ring indices (a step's pairs all end in the same slot).
+    #[inline(always)]
+    fn window_sum(&self, cur: usize, phase: f64) -> f64 {
+        const _: () = assert!(SLOTS == 8, "one arm per slot");
+        match cur {
+            0 => self.ring_sum::<0>(phase),
+            1 => self.ring_sum::<1>(phase),
+            2 => self.ring_sum::<2>(phase),
+            3 => self.ring_sum::<3>(phase),
+            4 => self.ring_sum::<4>(phase),
+            5 => self.ring_sum::<5>(phase),
+            6 => self.ring_sum::<6>(phase),
+            _ => self.ring_sum::<7>(phase),
+        }
+    }
+
+    /// [`Window::window_sum`] with the current slot a constant.
+    #[inline(always)]
+    fn ring_sum<const CUR: usize>(&self, phase: f64) -> f64 {
         let mut sum = self.partial as f64;
         for m in 1..SLOTS {
-            sum += self.slots[(cur + SLOTS - m) % SLOTS] as f64;
+            sum += self.slots[(CUR + SLOTS - m) % SLOTS] as f64;
         }
-        // The oldest slot sits where the current one will be stored.
-        sum += (1.0 - phase) * self.slots[cur] as f64;
-        sum / t_inc
+        sum + (1.0 - phase) * self.slots[CUR] as f64
     }
 }
 
@@ -136,32 +160,7 @@ impl Window {
     /// [`Window::chi`] at the end of the step of `c`.
     #[inline]
     pub fn chi_clocked(&self, c: &StepClock, t_inc: f64) -> f64 {
-        // One copy of the sum per slot the step ends in (the same for
-        // every pair of a step), so that no pair works out ring indices.
-        const _: () = assert!(SLOTS == 8, "one arm per slot");
-        let sum = match c.cur {
-            0 => self.ring_sum::<0>(c.phase),
-            1 => self.ring_sum::<1>(c.phase),
-            2 => self.ring_sum::<2>(c.phase),
-            3 => self.ring_sum::<3>(c.phase),
-            4 => self.ring_sum::<4>(c.phase),
-            5 => self.ring_sum::<5>(c.phase),
-            6 => self.ring_sum::<6>(c.phase),
-            _ => self.ring_sum::<7>(c.phase),
-        };
-        sum / t_inc
-    }
-
-    /// The window's integral of [`Window::chi`] with the current slot
-    /// `CUR` and `phase` into it: the partial slot, the full ones behind
-    /// it, newest first, and the part of the oldest still inside.
-    #[inline(always)]
-    fn ring_sum<const CUR: usize>(&self, phase: f64) -> f64 {
-        let mut sum = self.partial as f64;
-        for m in 1..SLOTS {
-            sum += self.slots[(CUR + SLOTS - m) % SLOTS] as f64;
-        }
-        sum + (1.0 - phase) * self.slots[CUR] as f64
+        self.window_sum(c.cur, c.phase) / t_inc
     }
 
     /// The integral over the last `len` ≤ [`SLOTS`]·`slot` before `t` of a
