@@ -148,7 +148,7 @@ macro_rules! kernel {
 /// The unit normal of a pair from its centre vector and length (the only
 /// way it is worked out, so it has the same bits wherever it is needed).
 #[inline(always)]
-fn unit(rvec: DVec3, r: f64) -> DVec3 {
+pub(crate) fn unit(rvec: DVec3, r: f64) -> DVec3 {
     rvec * (1.0 / r)
 }
 

@@ -79,8 +79,8 @@ fn det_sum_clear(v: &mut [f64]) -> f64 {
 enum Gather<'a> {
     /// The gather of the step's stresses: every element, σ_zz with ν.
     Step,
-    /// After a plastic return: the yielded elements in full, the force and
-    /// torque of their neighbours (`Workspace::near`).
+    /// After a plastic return: the yielded elements (the return itself
+    /// adds what changes in their neighbours' forces and torques).
     Plastic,
     /// After fracture: the elements of the changed pairs.
     Fracture(&'a [usize]),
@@ -189,9 +189,6 @@ pub struct Workspace {
     has_plasticity: bool,
     /// Whether any material can fracture.
     has_fracture: bool,
-    /// Per element: whether it has a pair with an element that yielded in
-    /// this step's plastic return.
-    near: Vec<bool>,
     /// Per element: its bonds' own mean stress, for the normal corrector
     /// and the plastic return (each fills it anew; empty without
     /// plasticity).
@@ -331,6 +328,49 @@ fn in_plane(mut force: DVec3, mut torque: DVec3) -> (DVec3, DVec3) {
     torque.x = 0.0;
     torque.y = 0.0;
     (force, torque)
+}
+
+/// A bonded side of an element after the element's plastic return
+/// `(M, σ'_mean, σ*_mean)` (F23): σ → σ'_mean + M (σ − σ*_mean), τ → M τ.
+#[inline(always)]
+fn side_after_return((m, mean, old): (f64, f64, f64), s: f64, t: DVec3) -> (f64, DVec3) {
+    (mean + m * (s - old), t * m)
+}
+
+/// The unit normal of bond `c` (incidence code: pair × 2 + side of an
+/// element), its area signed for the element's side and its current
+/// contact-point distance times area, as [`kernels::element_sums`] takes
+/// them.
+#[inline(always)]
+fn bond_geometry(rvec: &[DVec3], r: &[f64], area: &[f64], w: &[f64], c: u32) -> (DVec3, f64, f64) {
+    let q = (c >> 1) as usize;
+    let s_area = if c & 1 == 1 { -area[q] } else { area[q] };
+    (kernels::unit(rvec[q], r[q]), s_area, w[c as usize] * r[q])
+}
+
+/// The change of an element's force and torque, before their factors ½ in
+/// [`kernels::element_sums`], when the other side of one of its bonds,
+/// `(σ, τ)` before, is corrected for its element's plastic return `ret`
+/// ([`side_after_return`]); the bond's geometry from [`bond_geometry`].
+#[inline(always)]
+fn force_change(
+    ret: (f64, f64, f64),
+    s0: f64,
+    t0: DVec3,
+    (nn, s_area, qcs): (DVec3, f64, f64),
+) -> (DVec3, DVec3) {
+    let (s, t) = side_after_return(ret, s0, t0);
+    let dt = t - t0;
+    (s_area * ((s - s0) * nn + dt), qcs * nn.cross(dt))
+}
+
+/// Add a [`force_change`] to an element's force and torque (kept in the
+/// plane in plane strain).
+#[inline(always)]
+fn add_force_change(f: &mut DVec3, m: &mut DVec3, (df, dm): (DVec3, DVec3), plane: bool) {
+    let (df, dm) = if plane { in_plane(df, dm) } else { (df, dm) };
+    *f += 0.5 * df;
+    *m += 0.5 * dm;
 }
 
 #[inline(always)]
@@ -1002,7 +1042,7 @@ impl Simulation {
             Gather::Fracture(only) => (false, Some(only)),
         };
         let after_plastic = matches!(which, Gather::Plastic);
-        let (yielded, near) = (&self.ws.plastic[..], &self.ws.near[..]);
+        let yielded = &self.ws.plastic[..];
         let plane = self.dimension == Dimension::PlaneStrain;
         let ws = &self.ws;
         let inp = gather_in(ws, &self.pairs);
@@ -1012,18 +1052,11 @@ impl Simulation {
         // Element k's new stress, force, torque and bonded trace, from its
         // stress before (for σ_zz in plane strain); None if none changed.
         #[allow(clippy::type_complexity)]
-        let one = |k: usize, st: &Sym, bt: f64| -> Option<(Sym, DVec3, DVec3, f64)> {
+        let one = |k: usize, st: &Sym| -> Option<(Sym, DVec3, DVec3, f64)> {
             if after_plastic && yielded[k].is_none() {
                 // Its own sides did not change, so neither did its stress;
-                // its force did if a neighbour yielded.
-                if !near[k] {
-                    return None;
-                }
-                let (mut force, mut torque) = kernels::element_forces(&inp, k);
-                if plane {
-                    (force, torque) = in_plane(force, torque);
-                }
-                return Some((*st, force, torque, bt));
+                // the return has added the change of its force.
+                return None;
             }
             let nu = if elastic_zz {
                 consts[mat[k] as usize].nu
@@ -1048,7 +1081,7 @@ impl Simulation {
                 .with_min_len(MIN_LEN)
                 .enumerate()
                 .for_each(|(k, (st, f, m, bt))| {
-                    if let Some(new) = one(k, st, *bt) {
+                    if let Some(new) = one(k, st) {
                         (*st, *f, *m, *bt) = new;
                     }
                 }),
@@ -1056,7 +1089,7 @@ impl Simulation {
                 let new: Vec<_> = ks
                     .par_iter()
                     .with_min_len(MIN_LEN)
-                    .map(|&k| one(k, &e.stress[k], e.bond_trace[k]))
+                    .map(|&k| one(k, &e.stress[k]))
                     .collect();
                 for (&k, new) in ks.iter().zip(new) {
                     if let Some(new) = new {
@@ -1261,9 +1294,10 @@ impl Simulation {
 
     /// Plastic return of every yielding element (F22) and its correction
     /// passed on to the element's side of each pair (F23); the elastic
-    /// energy the corrections remove is booked as plastic work. Returns
-    /// whether any element yielded; the elements with a pair to one are
-    /// marked in `ws.near`.
+    /// energy the corrections remove is booked as plastic work. The elements
+    /// with a bond to a yielded one get the change of their force and torque
+    /// ([`force_change`]); the yielded ones are left to be gathered anew.
+    /// Returns whether any element yielded.
     fn plastic_return(&mut self) -> bool {
         let dt = self.dt;
         let materials = &self.materials;
@@ -1303,8 +1337,6 @@ impl Simulation {
                 if let Some(r) = r {
                     let old_mean = st.mean();
                     *st = crate::plasticity::nikolaevsky::corrected(st, &r);
-
-                    let _ = plane;
                     *ep += r.dlambda;
                     *tp += r.dtheta;
                     *out = Some((r.m, r.mean, old_mean));
@@ -1327,32 +1359,60 @@ impl Simulation {
                 self.pairs.j[q] as usize
             }
         };
-        let mut near = std::mem::take(&mut self.ws.near);
-        near.clear();
         let plastic = &self.ws.plastic;
         let few_yielded = yielded.len().saturating_mul(self.ws.few.unwrap_or(FEW)) < n;
-        if few_yielded {
-            near.resize(n, false);
-            for &k in &yielded {
-                for &c in &inc[start[k] as usize..start[k + 1] as usize] {
-                    near[other(c)] = true;
-                }
-            }
-        } else {
-            // Many yielded: each element looks at the other ends of its own
-            // pairs (the same marks, in parallel).
-            (0..n)
+        // The elements that did not yield keep their sides, so of their
+        // gather only the force and torque change, by what the corrections
+        // of their bonds' other sides add ([`force_change`], from the sides
+        // before the correction). Each such element takes its changes by
+        // the yielded element and then by the pair, with few yielded and
+        // with many (the same bits).
+        if !few_yielded {
+            let inp = gather_in(&self.ws, &self.pairs);
+            let state = &self.pairs.state[..];
+            let e = &mut self.elements;
+            (e.force.par_iter_mut(), e.torque.par_iter_mut())
                 .into_par_iter()
                 .with_min_len(MIN_LEN)
-                .map(|k| {
-                    inc[start[k] as usize..start[k + 1] as usize]
-                        .iter()
-                        .any(|&c| plastic[other(c)].is_some())
-                })
-                .collect_into_vec(&mut near);
+                .enumerate()
+                .for_each(|(k, (f, m))| {
+                    if plastic[k].is_some() {
+                        return;
+                    }
+                    let list = &inc[start[k] as usize..start[k + 1] as usize];
+                    let (mut stack, mut heap) = ([(0u32, 0u32); 24], Vec::new());
+                    let bonds = if list.len() <= stack.len() {
+                        &mut stack[..]
+                    } else {
+                        heap.resize(list.len(), (0, 0));
+                        &mut heap[..]
+                    };
+                    let mut nb = 0;
+                    for &c in list {
+                        let o = other(c);
+                        if plastic[o].is_some() && state[(c >> 1) as usize] == PairState::Bonded {
+                            bonds[nb] = (o as u32, c);
+                            nb += 1;
+                        }
+                    }
+                    let bonds = &mut bonds[..nb];
+                    bonds.sort_unstable();
+                    for &(o, c) in bonds.iter() {
+                        let q = (c >> 1) as usize;
+                        let (s0, t0) = if c & 1 == 1 {
+                            (inp.sigma_i[q], inp.tau_i[q])
+                        } else {
+                            (inp.sigma_j[q], inp.tau_j[q])
+                        };
+                        let ret = plastic[o as usize].expect("a yielded element");
+                        let at = bond_geometry(inp.rvec, inp.r, inp.area, inp.w, c);
+                        add_force_change(f, m, force_change(ret, s0, t0, at), plane);
+                    }
+                });
         }
         // With few yielding elements only their pairs are visited: each
-        // pair once, from its yielded element of lower index.
+        // pair once, from its yielded element of lower index (so by the
+        // yielded element and then by the pair).
         let few: Option<Vec<usize>> = few_yielded.then(|| {
             (yielded.iter())
                 .flat_map(|&k| {
@@ -1366,10 +1426,10 @@ impl Simulation {
                 })
                 .collect()
         });
-        self.ws.near = near;
         let mut bond_means = std::mem::take(&mut self.ws.bond_means);
         self.fill_bond_means(&mut bond_means);
-        let e = &self.elements;
+        let e = &mut self.elements;
+        let (material, force, torque) = (&e.material, &mut e.force, &mut e.torque);
         let p = &mut self.pairs;
         let (pi, pj, qi, qj, area, state) = (&p.i, &p.j, &p.q_i, &p.q_j, &p.area, &p.state);
         // Pair k's sides corrected by their elements' returns, and the energy
@@ -1387,12 +1447,11 @@ impl Simulation {
             let mut removed = 0.0;
             for (el, q, s, t) in [(i, qi[k], si, taui), (j, qj[k], sj, tauj)] {
                 if let Some((m, mean, old)) = plastic[el] {
-                    let c = &consts[e.material[el] as usize];
+                    let c = &consts[material[el] as usize];
                     // The bonds' own mean moves with the element's.
                     let (mb0, mb1) = (bond_means[el], bond_means[el] + mean - old);
                     let (s0, t0) = (*s, *t);
-                    *s = mean + m * (s0 - old);
-                    *t *= m;
+                    (*s, *t) = side_after_return((m, mean, old), s0, t0);
                     // Dissipation of a return, 2 B(new, trial − new) with
                     // B the bilinear form of the side energy
                     // (S q/4G)(σ² − D σ m + |τ|²): the trial itself never
@@ -1422,9 +1481,25 @@ impl Simulation {
                     }
                 }),
             Some(ks) => {
+                let (w, r, rvec) = (&self.ws.w[..], &self.ws.r[..], &p.rvec[..]);
                 for &k in ks {
                     let (si, sj) = (&mut p.sigma_i[k], &mut p.sigma_j[k]);
                     let (taui, tauj) = (&mut p.tau_i[k], &mut p.tau_j[k]);
+                    // A bond with one yielded end: the change of the
+                    // other end's force, from the sides before.
+                    let (i, j) = (pi[k] as usize, pj[k] as usize);
+                    let one_yielded = match (plastic[i], plastic[j]) {
+                        (Some(ret), None) => Some((j, ret, 2 * k as u32 + 1, *si, *taui)),
+                        (None, Some(ret)) => Some((i, ret, 2 * k as u32, *sj, *tauj)),
+                        _ => None,
+                    };
+                    if let Some((to, ret, c, s0, t0)) = one_yielded {
+                        if state[k] == PairState::Bonded {
+                            let at = bond_geometry(rvec, r, area, w, c);
+                            let change = force_change(ret, s0, t0, at);
+                            add_force_change(&mut force[to], &mut torque[to], change, plane);
+                        }
+                    }
                     if let Some(removed) = correct(k, si, sj, taui, tauj) {
                         de[k] = removed;
                     }
@@ -1842,46 +1917,68 @@ mod tests {
         assert_eq!(lines[0], "            kick+drift:     0.00 ns/element-step");
     }
 
-    /// The gathers after a plastic return (the yielded elements in full,
-    /// their neighbours' forces only) and after fracture (the changed
-    /// pairs' elements) leave every element as a full gather of its pairs
-    /// would: same bits, step after step, with few and with many elements
-    /// yielding.
+    /// After a plastic return (the yielded elements gathered in full, the
+    /// change of their neighbours' forces added) and after fracture (the
+    /// changed pairs' elements gathered) every element has the stress and
+    /// bonded trace of a full gather of its pairs, bit for bit, and its
+    /// force and torque to within rounding of the terms it sums; step after
+    /// step, with few and with many elements yielding, in 3D and in plane
+    /// strain. (The changes are added to the gathered sums, so a force may
+    /// differ in its last bits; by no more than 10⁻¹² of the sum of the
+    /// sizes of its terms.)
     #[test]
     fn partial_regathers_match_a_full_gather() {
-        let mut s = rock();
-        let n = s.elements.len();
-        let (mut few, mut many) = (0, 0);
-        drive(&mut s, |s| {
-            let step = s.steps;
-            let yielded = s.ws.plastic.iter().filter(|p| p.is_some()).count();
-            if yielded > 0 && yielded * FEW < n {
-                few += 1;
-            } else if yielded * FEW >= n {
-                many += 1;
-            }
-            let e = &s.elements;
-            let stress: Vec<f64> = e.stress.iter().flat_map(|x| x.0).collect();
-            let before = (
-                bits(&stress),
-                vec_bits(&e.force),
-                vec_bits(&e.torque),
-                bits(&e.bond_trace),
+        for lattice in [Lattice::Fcc, Lattice::Hexagonal] {
+            let mut s = rock_with(lattice, [false; 3]);
+            let n = s.elements.len();
+            let (mut few, mut many) = (0, 0);
+            drive(&mut s, |s| {
+                let step = s.steps;
+                let yielded = s.ws.plastic.iter().filter(|p| p.is_some()).count();
+                if yielded > 0 && yielded * FEW < n {
+                    few += 1;
+                } else if yielded * FEW >= n {
+                    many += 1;
+                }
+                let e = &s.elements;
+                let stress: Vec<f64> = e.stress.iter().flat_map(|x| x.0).collect();
+                let before = (bits(&stress), e.force.clone(), e.torque.clone());
+                let trace = bits(&e.bond_trace);
+                // Each element's sums of the sizes of its force and torque
+                // terms.
+                let (p, ws) = (&s.pairs, &s.ws);
+                let size = |k: usize| {
+                    let (mut f, mut m) = (0.0, 0.0);
+                    for &c in &ws.inc[ws.inc_start[k] as usize..ws.inc_start[k + 1] as usize] {
+                        let q = (c >> 1) as usize;
+                        let (t, r) = (p.tau_i[q].length() + p.tau_j[q].length(), ws.r[q]);
+                        f += p.area[q] * (p.sigma_i[q].abs() + p.sigma_j[q].abs() + t);
+                        m += ws.w[c as usize] * r * t;
+                    }
+                    (f, m)
+                };
+                let sizes: Vec<(f64, f64)> = (0..n).map(size).collect();
+                let all: Vec<usize> = (0..n).collect();
+                s.gather_stress_force(Gather::Fracture(&all));
+                let e = &s.elements;
+                let stress: Vec<f64> = e.stress.iter().flat_map(|x| x.0).collect();
+                assert_eq!(before.0, bits(&stress), "stress, step {step}");
+                assert_eq!(trace, bits(&e.bond_trace), "bonded trace, step {step}");
+                for (k, &(f, m)) in sizes.iter().enumerate() {
+                    let (df, dm) = (before.1[k] - e.force[k], before.2[k] - e.torque[k]);
+                    assert!(
+                        df.length() <= 1e-12 * f && dm.length() <= 1e-12 * m,
+                        "{lattice:?}, step {step}, element {k}: force off by {df}, torque \
+                         by {dm}, of terms summing to {f:e} N and {m:e} N·m"
+                    );
+                }
+            });
+            assert!(
+                few > 0 && many > 0,
+                "{lattice:?}: steps with few yielded: {few}, with many: {many}"
             );
-            let all: Vec<usize> = (0..n).collect();
-            s.gather_stress_force(Gather::Fracture(&all));
-            let e = &s.elements;
-            let stress: Vec<f64> = e.stress.iter().flat_map(|x| x.0).collect();
-            assert_eq!(before.0, bits(&stress), "stress, step {step}");
-            assert_eq!(before.1, vec_bits(&e.force), "force, step {step}");
-            assert_eq!(before.2, vec_bits(&e.torque), "torque, step {step}");
-            assert_eq!(before.3, bits(&e.bond_trace), "bonded trace, step {step}");
-        });
-        assert!(
-            few > 0 && many > 0,
-            "steps with few yielded: {few}, with many: {many}"
-        );
-        assert!(s.broken_pairs > 0, "no bond broke");
+            assert!(s.broken_pairs > 0, "{lattice:?}: no bond broke");
+        }
     }
 
     /// The step's gather as a sweep over the pairs gives the bits of the
