@@ -959,14 +959,25 @@ fn check(
         }
     }
     // The cost: a few steps of this very scenario, timed on this machine.
+    // On a pool of the run's threads, as `mca run` steps.
     let mut probe = built.plan.sim;
     let steps = (PROBE_ELEMENT_STEPS / n).clamp(2.0, 50.0) as usize;
-    probe.step();
-    let start = std::time::Instant::now();
-    for _ in 0..steps {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads as usize)
+        .build()
+        .map_err(|e| Fail {
+            code: 1,
+            message: format!("cannot start {threads} threads: {e}"),
+        })?;
+    let elapsed = pool.install(|| {
         probe.step();
-    }
-    let rate = (steps as f64 * n) / start.elapsed().as_secs_f64().max(1e-9);
+        let start = std::time::Instant::now();
+        for _ in 0..steps {
+            probe.step();
+        }
+        start.elapsed().as_secs_f64()
+    });
+    let rate = (steps as f64 * n) / elapsed.max(1e-9);
     println!(
         "estimated cost: {:.3e} element-steps, about {} on {} threads ({:.2e} element-steps/s, measured over {} steps of this scenario)",
         element_steps,
