@@ -89,10 +89,16 @@ fn main() {
     drop(spec);
     sim.step();
     memory("after set-up and one step");
+    // On a worker of the pool, as the bench and the CLI step.
+    let pool = rayon::ThreadPoolBuilder::new()
+        .build()
+        .unwrap_or_else(|e| panic!("{e}"));
     let t0 = std::time::Instant::now();
-    for _ in 0..steps {
-        sim.step();
-    }
+    pool.install(|| {
+        for _ in 0..steps {
+            sim.step();
+        }
+    });
     let el = t0.elapsed().as_secs_f64();
     println!(
         "{} elements, {:.3} M element-steps/s",
