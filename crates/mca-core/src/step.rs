@@ -79,11 +79,10 @@ fn det_sum_clear(v: &mut [f64]) -> f64 {
 enum Gather<'a> {
     /// The gather of the step's stresses: every element, σ_zz with ν.
     Step,
-    /// After a plastic return: the yielded elements (the return itself
-    /// adds what changes in their neighbours' forces and torques).
-    Plastic,
-    /// After fracture: the elements of the changed pairs.
-    Fracture(&'a [usize]),
+    /// The elements listed: after a plastic return the yielded ones (the
+    /// return itself adds what changes in their neighbours' forces and
+    /// torques), after fracture the two elements of each changed pair.
+    Only(&'a [usize]),
 }
 
 /// Below one yielding element in `FEW`, the plastic return visits only the
@@ -415,8 +414,11 @@ impl Simulation {
         self.ws.timers.add(stage::GATHER, &mut clock);
         // Only the elements whose pairs a plastic return changed gather
         // anything new (the others would give the same bits).
-        if self.ws.has_plasticity && self.plastic_return() {
-            self.gather_stress_force(Gather::Plastic);
+        if self.ws.has_plasticity {
+            let yielded = self.plastic_return();
+            if !yielded.is_empty() {
+                self.gather_stress_force(Gather::Only(&yielded));
+            }
         }
         self.ws.timers.add(stage::PLASTICITY, &mut clock);
         if self.ws.has_fracture {
@@ -455,7 +457,7 @@ impl Simulation {
                     .filter(|f| self.breaking_time(f.0) > 0.0)
                     .count() as u64;
                 self.break_pairs(found);
-                self.gather_stress_force(Gather::Fracture(&touched));
+                self.gather_stress_force(Gather::Only(&touched));
                 self.energy.fracture += before - energy(self);
             }
         }
@@ -1038,11 +1040,8 @@ impl Simulation {
         }
         let (elastic_zz, only) = match which {
             Gather::Step => (true, None),
-            Gather::Plastic => (false, None),
-            Gather::Fracture(only) => (false, Some(only)),
+            Gather::Only(only) => (false, Some(only)),
         };
-        let after_plastic = matches!(which, Gather::Plastic);
-        let yielded = &self.ws.plastic[..];
         let plane = self.dimension == Dimension::PlaneStrain;
         let ws = &self.ws;
         let inp = gather_in(ws, &self.pairs);
@@ -1050,25 +1049,15 @@ impl Simulation {
         let e = &mut self.elements;
         let (vol, mat) = (&e.volume[..], &e.material[..]);
         // Element k's new stress, force, torque and bonded trace, from its
-        // stress before (for σ_zz in plane strain); None if none changed.
-        #[allow(clippy::type_complexity)]
-        let one = |k: usize, st: &Sym| -> Option<(Sym, DVec3, DVec3, f64)> {
-            if after_plastic && yielded[k].is_none() {
-                // Its own sides did not change, so neither did its stress;
-                // the return has added the change of its force.
-                return None;
-            }
+        // stress before (for σ_zz in plane strain).
+        let one = |k: usize, st: &Sym| -> (Sym, DVec3, DVec3, f64) {
             let nu = if elastic_zz {
                 consts[mat[k] as usize].nu
             } else {
                 0.0
             };
             let before = plane.then(|| (nu, st.0[2], st.0[0] + st.0[1]));
-            Some(element_result(
-                &kernels::element_sums(&inp, k),
-                vol[k],
-                before,
-            ))
+            element_result(&kernels::element_sums(&inp, k), vol[k], before)
         };
         match only {
             None => (
@@ -1080,11 +1069,7 @@ impl Simulation {
                 .into_par_iter()
                 .with_min_len(MIN_LEN)
                 .enumerate()
-                .for_each(|(k, (st, f, m, bt))| {
-                    if let Some(new) = one(k, st) {
-                        (*st, *f, *m, *bt) = new;
-                    }
-                }),
+                .for_each(|(k, (st, f, m, bt))| (*st, *f, *m, *bt) = one(k, st)),
             Some(ks) => {
                 let new: Vec<_> = ks
                     .par_iter()
@@ -1092,9 +1077,7 @@ impl Simulation {
                     .map(|&k| one(k, &e.stress[k]))
                     .collect();
                 for (&k, new) in ks.iter().zip(new) {
-                    if let Some(new) = new {
-                        (e.stress[k], e.force[k], e.torque[k], e.bond_trace[k]) = new;
-                    }
+                    (e.stress[k], e.force[k], e.torque[k], e.bond_trace[k]) = new;
                 }
             }
         }
@@ -1296,9 +1279,9 @@ impl Simulation {
     /// passed on to the element's side of each pair (F23); the elastic
     /// energy the corrections remove is booked as plastic work. The elements
     /// with a bond to a yielded one get the change of their force and torque
-    /// ([`force_change`]); the yielded ones are left to be gathered anew.
-    /// Returns whether any element yielded.
-    fn plastic_return(&mut self) -> bool {
+    /// ([`force_change`]); the yielded ones, which it returns in order, are
+    /// left to be gathered anew.
+    fn plastic_return(&mut self) -> Vec<usize> {
         let dt = self.dt;
         let materials = &self.materials;
         let consts = &self.ws.consts;
@@ -1346,7 +1329,7 @@ impl Simulation {
             .filter_map(|(k, p)| p.map(|_| k))
             .collect();
         if yielded.is_empty() {
-            return false;
+            return yielded;
         }
         let n = self.elements.len();
         // The elements with a pair to a yielded one.
@@ -1515,7 +1498,7 @@ impl Simulation {
             }
         };
         self.ws.bond_means = bond_means;
-        true
+        yielded
     }
 
     /// Drucker–Prager fracture of bonded pairs (F24, F25) on the element
@@ -1959,7 +1942,7 @@ mod tests {
                 };
                 let sizes: Vec<(f64, f64)> = (0..n).map(size).collect();
                 let all: Vec<usize> = (0..n).collect();
-                s.gather_stress_force(Gather::Fracture(&all));
+                s.gather_stress_force(Gather::Only(&all));
                 let e = &s.elements;
                 let stress: Vec<f64> = e.stress.iter().flat_map(|x| x.0).collect();
                 assert_eq!(before.0, bits(&stress), "stress, step {step}");
