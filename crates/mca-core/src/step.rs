@@ -1393,22 +1393,6 @@ impl Simulation {
                     }
                 });
         }
-        // With few yielding elements only their pairs are visited: each
-        // pair once, from its yielded element of lower index (so by the
-        // yielded element and then by the pair).
-        let few: Option<Vec<usize>> = few_yielded.then(|| {
-            (yielded.iter())
-                .flat_map(|&k| {
-                    inc[start[k] as usize..start[k + 1] as usize]
-                        .iter()
-                        .filter(move |&&c| {
-                            let o = other(c);
-                            plastic[o].is_none() || o > k
-                        })
-                        .map(|&c| (c >> 1) as usize)
-                })
-                .collect()
-        });
         let mut bond_means = std::mem::take(&mut self.ws.bond_means);
         self.fill_bond_means(&mut bond_means);
         let e = &mut self.elements;
@@ -1447,8 +1431,8 @@ impl Simulation {
             Some(removed)
         };
         let de = &mut self.ws.de;
-        match &few {
-            None => (
+        if !few_yielded {
+            (
                 p.sigma_i.par_iter_mut(),
                 p.sigma_j.par_iter_mut(),
                 p.tau_i.par_iter_mut(),
@@ -1462,15 +1446,24 @@ impl Simulation {
                     if let Some(removed) = correct(k, si, sj, taui, tauj) {
                         *de = removed;
                     }
-                }),
-            Some(ks) => {
-                let (w, r, rvec) = (&self.ws.w[..], &self.ws.r[..], &p.rvec[..]);
-                for &k in ks {
+                });
+        } else {
+            // With few yielding elements only their pairs are visited: each
+            // pair once, from its yielded element of lower index (so by the
+            // yielded element and then by the pair).
+            let (w, r, rvec) = (&self.ws.w[..], &self.ws.r[..], &p.rvec[..]);
+            for &y in &yielded {
+                for &c in &inc[start[y] as usize..start[y + 1] as usize] {
+                    let k = (c >> 1) as usize;
+                    let (i, j) = (pi[k] as usize, pj[k] as usize);
+                    let o = if c & 1 == 1 { i } else { j };
+                    if plastic[o].is_some() && o <= y {
+                        continue;
+                    }
                     let (si, sj) = (&mut p.sigma_i[k], &mut p.sigma_j[k]);
                     let (taui, tauj) = (&mut p.tau_i[k], &mut p.tau_j[k]);
                     // A bond with one yielded end: the change of the
                     // other end's force, from the sides before.
-                    let (i, j) = (pi[k] as usize, pj[k] as usize);
                     let one_yielded = match (plastic[i], plastic[j]) {
                         (Some(ret), None) => Some((j, ret, 2 * k as u32 + 1, *si, *taui)),
                         (None, Some(ret)) => Some((i, ret, 2 * k as u32, *sj, *tauj)),
@@ -1489,14 +1482,7 @@ impl Simulation {
                 }
             }
         }
-        self.energy.plastic += match few {
-            None => det_sum_clear(de),
-            Some(ks) => {
-                let sum = det_sum(de);
-                ks.iter().for_each(|&k| de[k] = 0.0);
-                sum
-            }
-        };
+        self.energy.plastic += det_sum_clear(de);
         self.ws.bond_means = bond_means;
         yielded
     }
