@@ -1332,7 +1332,7 @@ impl Simulation {
             return yielded;
         }
         let n = self.elements.len();
-        // The elements with a pair to a yielded one.
+        // The element at the other end of incidence c.
         let (start, inc) = (&self.ws.inc_start[..], &self.ws.inc[..]);
         let other = |c: u32| {
             let q = (c >> 1) as usize;
