@@ -969,14 +969,8 @@ fn check(
             code: 1,
             message: format!("cannot start {threads} threads: {e}"),
         })?;
-    let elapsed = pool.install(|| {
-        probe.step();
-        let start = std::time::Instant::now();
-        for _ in 0..steps {
-            probe.step();
-        }
-        start.elapsed().as_secs_f64()
-    });
+    probe.timed_steps(&pool, 1);
+    let elapsed = probe.timed_steps(&pool, steps);
     let rate = (steps as f64 * n) / elapsed.max(1e-9);
     println!(
         "estimated cost: {:.3e} element-steps, about {} on {} threads ({:.2e} element-steps/s, measured over {} steps of this scenario)",

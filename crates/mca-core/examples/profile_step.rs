@@ -89,17 +89,10 @@ fn main() {
     drop(spec);
     sim.step();
     memory("after set-up and one step");
-    // On a worker of the pool, as the bench and the CLI step.
     let pool = rayon::ThreadPoolBuilder::new()
         .build()
         .unwrap_or_else(|e| panic!("{e}"));
-    let t0 = std::time::Instant::now();
-    pool.install(|| {
-        for _ in 0..steps {
-            sim.step();
-        }
-    });
-    let el = t0.elapsed().as_secs_f64();
+    let el = sim.timed_steps(&pool, steps);
     println!(
         "{} elements, {:.3} M element-steps/s",
         n,

@@ -379,6 +379,19 @@ fn side_params(consts: &[ElasticConstants], mi: u16, mj: u16, q_i: f64, q_j: f64
 }
 
 impl Simulation {
+    /// Run `steps` steps on a worker of `pool`, as a run does (so that each
+    /// stage's parallel loops start there instead of being handed to the
+    /// pool), and return the wall time they took [s].
+    pub fn timed_steps(&mut self, pool: &rayon::ThreadPool, steps: usize) -> f64 {
+        pool.install(|| {
+            let start = Instant::now();
+            for _ in 0..steps {
+                self.step();
+            }
+            start.elapsed().as_secs_f64()
+        })
+    }
+
     /// Advance by one time step (see the module documentation for the stages).
     pub fn step(&mut self) {
         if self.ws.is_stale(&self.elements, &self.pairs) {

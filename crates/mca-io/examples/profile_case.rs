@@ -31,18 +31,10 @@ fn main() {
     };
     let mut sim = common::build(file, size, amplitude, warm, plate);
     let n = sim.elements.len();
-    // The steps run on a worker of the pool, as in the bench and the CLI, so
-    // that the stages' parallel loops start without a hand-off to the pool.
     let pool = rayon::ThreadPoolBuilder::new()
         .build()
         .unwrap_or_else(|e| panic!("{e}"));
-    let t0 = std::time::Instant::now();
-    pool.install(|| {
-        for _ in 0..steps {
-            sim.step();
-        }
-    });
-    let wall = t0.elapsed().as_secs_f64();
+    let wall = sim.timed_steps(&pool, steps);
     println!(
         "{case}: {n} elements, {steps} steps, {:.3} M element-steps/s",
         (n * steps) as f64 / wall / 1e6
