@@ -257,8 +257,15 @@ fn kinematics_loop<const BOOK: bool>(inp: &KinematicsIn, out: KinematicsOut) {
             wi[c][l] = oi[c];
             wj[c][l] = oj[c];
         }
-        gi[l] = inp.consts[inp.material[i] as usize].g;
-        gj[l] = inp.consts[inp.material[j] as usize].g;
+    }
+    if let [one] = inp.consts {
+        gi[..len].fill(one.g);
+        gj[..len].fill(one.g);
+    } else {
+        for l in 0..len {
+            gi[l] = inp.consts[inp.material[pi[l] as usize] as usize].g;
+            gj[l] = inp.consts[inp.material[pj[l] as usize] as usize].g;
+        }
     }
     let dt = inp.dt;
     for l in 0..len {
@@ -363,17 +370,27 @@ fn normal_impl(inp: &NormalIn, sigma: &mut [f64], lost: &mut [f64]) {
         let (i, j) = (pi[l] as usize, pj[l] as usize);
         dmi[l] = inp.dm[i];
         dmj[l] = inp.dm[j];
-        let (a, b) = (
-            &inp.consts[inp.material[i] as usize],
-            &inp.consts[inp.material[j] as usize],
-        );
-        gi[l] = a.g;
-        gj[l] = b.g;
-        di[l] = a.d;
-        dj[l] = b.d;
         if let Some((bond_mean, _)) = inp.equalize {
             mbi[l] = bond_mean[i];
             mbj[l] = bond_mean[j];
+        }
+    }
+    if let [one] = inp.consts {
+        // One material (the usual specimen): its constants for every pair.
+        gi[..len].fill(one.g);
+        gj[..len].fill(one.g);
+        di[..len].fill(one.d);
+        dj[..len].fill(one.d);
+    } else {
+        for l in 0..len {
+            let (a, b) = (
+                &inp.consts[inp.material[pi[l] as usize] as usize],
+                &inp.consts[inp.material[pj[l] as usize] as usize],
+            );
+            gi[l] = a.g;
+            gj[l] = b.g;
+            di[l] = a.d;
+            dj[l] = b.d;
         }
     }
     let side = |l: usize| SideParams::new(gi[l], gj[l], di[l], dj[l], qi[l], qj[l]);
@@ -839,5 +856,88 @@ mod tests {
             split(0, CHUNK, false);
             assert_eq!(split(1, 5, book), fresh, "booked: {book}");
         }
+    }
+    /// With one material the kernels fill its constants instead of looking
+    /// them up pair by pair; that must give the bits of the lookup (here
+    /// through a second, identical material, so that the lookup runs).
+    #[test]
+    fn one_materials_constants_give_the_bits_of_their_lookup() {
+        let c = ElasticConstants {
+            g: 12e9,
+            k: 20e9,
+            d: 1.0 - 2.0 * 12e9 / (3.0 * 20e9),
+            nu: 0.25,
+            contact_modulus: 24e9,
+            friction: 0.5,
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(23);
+        let mut vals = |n: usize, scale: f64| -> Vec<f64> {
+            (0..n).map(|_| rng.gen_range(-1.0..1.0) * scale).collect()
+        };
+        let positive = |v: Vec<f64>| -> Vec<f64> { v.iter().map(|q| q.abs() + 1e-4).collect() };
+        let n = 7;
+        let vec3 = |v: Vec<f64>| -> Vec<DVec3> { v.chunks(3).map(DVec3::from_slice).collect() };
+        let (pos, omega) = (vec3(vals(3 * n, 2e-3)), vec3(vals(3 * n, 50.0)));
+        let (dm, bond_mean) = (vals(n, 1e6), vals(n, 1e6));
+        let (q_i, q_j) = (positive(vals(CHUNK, 1e-3)), positive(vals(CHUNK, 1e-3)));
+        let (sigma_i, sigma_j, dr) = (vals(CHUNK, 5e6), vals(CHUNK, 5e6), vals(CHUNK, 1e-9));
+        let (tau_i, tau_j) = (vec3(vals(3 * CHUNK, 3e6)), vec3(vals(3 * CHUNK, 3e6)));
+        let i: Vec<u32> = (0..CHUNK as u32).map(|l| l % n as u32).collect();
+        let j: Vec<u32> = (0..CHUNK as u32).map(|l| (l * 3 + 1) % n as u32).collect();
+        let rvec: Vec<DVec3> = (0..CHUNK)
+            .map(|l| pos[j[l] as usize] - pos[i[l] as usize])
+            .collect();
+        let area = positive(vals(CHUNK, 1e-6));
+        let cell = Cell::new(DVec3::splat(1.0), [false; 3]);
+        let run = |consts: &[ElasticConstants], material: &[u16]| -> Vec<u64> {
+            let inp = KinematicsIn {
+                pos: &pos,
+                omega: &omega,
+                material,
+                consts,
+                cell: &cell,
+                dt: 1e-7,
+                i: &i,
+                j: &j,
+                image: &[[0; 3]; CHUNK],
+                q_i: &q_i,
+                q_j: &q_j,
+                area: &area,
+            };
+            let (mut ti, mut tj, mut rv) = (tau_i.clone(), tau_j.clone(), rvec.clone());
+            let mut r: Vec<f64> = rvec.iter().map(|x| x.length()).collect();
+            let (mut d, mut de) = (vec![0.0; CHUNK], vec![0.0; CHUNK]);
+            let out = KinematicsOut {
+                tau_i: &mut ti,
+                tau_j: &mut tj,
+                rvec: &mut rv,
+                dr: &mut d,
+                r: &mut r,
+                de: Some(&mut de),
+            };
+            pair_kinematics(&inp, out);
+            let inp = NormalIn {
+                dm: &dm,
+                material,
+                consts,
+                i: &i,
+                j: &j,
+                q_i: &q_i,
+                q_j: &q_j,
+                sigma_i: &sigma_i,
+                sigma_j: &sigma_j,
+                dr: &dr,
+                equalize: Some((&bond_mean, &area)),
+            };
+            let (mut sigma, mut lost) = (vec![0.0; CHUNK], vec![0.0; CHUNK]);
+            normal_split(&inp, &mut sigma, &mut lost);
+            let v3 = ti.iter().chain(&tj).flat_map(|t| t.to_array());
+            (v3.chain(d).chain(de).chain(sigma).chain(lost))
+                .map(f64::to_bits)
+                .collect()
+        };
+        let one = run(&[c], &[0; 7]);
+        assert!(one.iter().filter(|&&b| b != 0).count() > 6 * CHUNK);
+        assert_eq!(one, run(&[c, c], &[0, 1, 1, 0, 1, 0, 1]));
     }
 }

@@ -1571,10 +1571,17 @@ impl Simulation {
             // Each pair's material's strengths, looked up once.
             let mut psi = [0.0f64; CHUNK];
             let mut of: [Option<&Frac>; CHUNK] = [None; CHUNK];
-            for l in 0..len {
-                of[l] = frac_of(k0 + l);
-                if let Some(f) = of[l] {
-                    psi[l] = f.psi;
+            if let [one] = &frac[..] {
+                of[..len].fill(one.as_ref());
+                if let Some(f) = one {
+                    psi[..len].fill(f.psi);
+                }
+            } else {
+                for l in 0..len {
+                    of[l] = frac_of(k0 + l);
+                    if let Some(f) = of[l] {
+                        psi[l] = f.psi;
+                    }
                 }
             }
             let mut seq = [0.0f64; CHUNK];
