@@ -320,6 +320,38 @@ fn element_result(
     (sig, force, torque, sums.bonded_trace / vol)
 }
 
+/// Element k's new stress, force, torque and bonded trace, gathered from
+/// its pairs, from its stress before `st` (in plane strain, `plane` is ν:
+/// σ_zz follows the in-plane trace with it).
+#[inline(always)]
+fn gathered(
+    inp: &kernels::GatherIn,
+    k: usize,
+    st: &Sym,
+    vol: f64,
+    plane: Option<f64>,
+) -> (Sym, DVec3, DVec3, f64) {
+    let before = plane.map(|nu| (nu, st.0[2], st.0[0] + st.0[1]));
+    element_result(&kernels::element_sums(inp, k), vol, before)
+}
+
+/// How many yielded elements ahead the few-yielded plastic return asks for
+/// the pairs it will visit.
+const AHEAD: usize = 4;
+
+/// Ask the CPU to load `v[k]` into the cache (nothing if out of range or
+/// off x86-64): a hint for a loop about to visit scattered data.
+#[inline(always)]
+fn prefetch<T>(v: &[T], k: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(x) = v.get(k) {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        // SAFETY: a prefetch reads nothing and cannot fault; the pointer is
+        // to a live element anyway.
+        unsafe { _mm_prefetch::<_MM_HINT_T0>((x as *const T).cast()) };
+    }
+}
+
 /// A force and torque that keep the motion in the plane (plane strain).
 #[inline(always)]
 fn in_plane(mut force: DVec3, mut torque: DVec3) -> (DVec3, DVec3) {
@@ -425,13 +457,8 @@ impl Simulation {
         self.ws.timers.add(stage::CORRECTOR, &mut clock);
         self.gather_stress_force(Gather::Step);
         self.ws.timers.add(stage::GATHER, &mut clock);
-        // Only the elements whose pairs a plastic return changed gather
-        // anything new (the others would give the same bits).
         if self.ws.has_plasticity {
-            let yielded = self.plastic_return();
-            if !yielded.is_empty() {
-                self.gather_stress_force(Gather::Only(&yielded));
-            }
+            self.plastic_return();
         }
         self.ws.timers.add(stage::PLASTICITY, &mut clock);
         if self.ws.has_fracture {
@@ -1061,16 +1088,13 @@ impl Simulation {
         let consts = &ws.consts[..];
         let e = &mut self.elements;
         let (vol, mat) = (&e.volume[..], &e.material[..]);
-        // Element k's new stress, force, torque and bonded trace, from its
-        // stress before (for σ_zz in plane strain).
         let one = |k: usize, st: &Sym| -> (Sym, DVec3, DVec3, f64) {
             let nu = if elastic_zz {
                 consts[mat[k] as usize].nu
             } else {
                 0.0
             };
-            let before = plane.then(|| (nu, st.0[2], st.0[0] + st.0[1]));
-            element_result(&kernels::element_sums(&inp, k), vol[k], before)
+            gathered(&inp, k, st, vol[k], plane.then_some(nu))
         };
         match only {
             None => (
@@ -1292,9 +1316,9 @@ impl Simulation {
     /// passed on to the element's side of each pair (F23); the elastic
     /// energy the corrections remove is booked as plastic work. The elements
     /// with a bond to a yielded one get the change of their force and torque
-    /// ([`force_change`]); the yielded ones, which it returns in order, are
-    /// left to be gathered anew.
-    fn plastic_return(&mut self) -> Vec<usize> {
+    /// ([`force_change`]); the yielded ones are gathered anew (the others
+    /// would gather the same bits).
+    fn plastic_return(&mut self) {
         let dt = self.dt;
         let materials = &self.materials;
         let consts = &self.ws.consts;
@@ -1342,7 +1366,7 @@ impl Simulation {
             .filter_map(|(k, p)| p.map(|_| k))
             .collect();
         if yielded.is_empty() {
-            return yielded;
+            return;
         }
         let n = self.elements.len();
         // The element at the other end of incidence c.
@@ -1409,7 +1433,13 @@ impl Simulation {
         let mut bond_means = std::mem::take(&mut self.ws.bond_means);
         self.fill_bond_means(&mut bond_means);
         let e = &mut self.elements;
-        let (material, force, torque) = (&e.material, &mut e.force, &mut e.torque);
+        let (material, vol) = (&e.material, &e.volume);
+        let (stress, force, torque, trace) = (
+            &mut e.stress,
+            &mut e.force,
+            &mut e.torque,
+            &mut e.bond_trace,
+        );
         let p = &mut self.pairs;
         let (pi, pj, qi, qj, area, state) = (&p.i, &p.j, &p.q_i, &p.q_j, &p.area, &p.state);
         // Pair k's sides corrected by their elements' returns, and the energy
@@ -1463,9 +1493,34 @@ impl Simulation {
         } else {
             // With few yielding elements only their pairs are visited: each
             // pair once, from its yielded element of lower index (so by the
-            // yielded element and then by the pair).
-            let (w, r, rvec) = (&self.ws.w[..], &self.ws.r[..], &p.rvec[..]);
-            for &y in &yielded {
+            // yielded element and then by the pair). After its visit all of
+            // a yielded element's pairs are final (those to a yielded one of
+            // lower index were corrected at its visit), so it is gathered
+            // anew then, while they are in the cache.
+            let (w, r) = (&self.ws.w[..], &self.ws.r[..]);
+            for (n, &y) in yielded.iter().enumerate() {
+                if let Some(&z) = yielded.get(n + AHEAD) {
+                    for &c in &inc[start[z] as usize..start[z + 1] as usize] {
+                        let k = (c >> 1) as usize;
+                        prefetch(pi, k);
+                        prefetch(pj, k);
+                        prefetch(state, k);
+                        prefetch(&p.sigma_i, k);
+                        prefetch(&p.sigma_j, k);
+                        prefetch(&p.tau_i, k);
+                        prefetch(&p.tau_j, k);
+                        prefetch(&p.rvec, k);
+                        prefetch(r, k);
+                        prefetch(area, k);
+                        prefetch(w, c as usize);
+                        prefetch(qi, k);
+                        prefetch(qj, k);
+                        prefetch(de, k);
+                    }
+                }
+                if let Some(&z) = yielded.get(n + 2 * AHEAD) {
+                    prefetch(inc, start[z] as usize);
+                }
                 for &c in &inc[start[y] as usize..start[y + 1] as usize] {
                     let k = (c >> 1) as usize;
                     let (i, j) = (pi[k] as usize, pj[k] as usize);
@@ -1484,7 +1539,7 @@ impl Simulation {
                     };
                     if let Some((to, ret, c, s0, t0)) = one_yielded {
                         if state[k] == PairState::Bonded {
-                            let at = bond_geometry(rvec, r, area, w, c);
+                            let at = bond_geometry(&p.rvec, r, area, w, c);
                             let change = force_change(ret, s0, t0, at);
                             add_force_change(&mut force[to], &mut torque[to], change, plane);
                         }
@@ -1493,11 +1548,28 @@ impl Simulation {
                         de[k] = removed;
                     }
                 }
+                let inp = kernels::GatherIn {
+                    inc_start: start,
+                    inc,
+                    w,
+                    area,
+                    rvec: &p.rvec,
+                    r,
+                    sigma_i: &p.sigma_i,
+                    sigma_j: &p.sigma_j,
+                    tau_i: &p.tau_i,
+                    tau_j: &p.tau_j,
+                    state,
+                };
+                let new = gathered(&inp, y, &stress[y], vol[y], plane.then_some(0.0));
+                (stress[y], force[y], torque[y], trace[y]) = new;
             }
         }
-        self.energy.plastic += det_sum_clear(de);
+        self.energy.plastic += det_sum_clear(&mut self.ws.de);
         self.ws.bond_means = bond_means;
-        yielded
+        if !few_yielded {
+            self.gather_stress_force(Gather::Only(&yielded));
+        }
     }
 
     /// Drucker–Prager fracture of bonded pairs (F24, F25) on the element
