@@ -192,9 +192,10 @@ pub struct KinematicsOut<'a> {
     pub dr: &'a mut [f64],
     /// Length of the last step, replaced by the new one.
     pub r: &'a mut [f64],
-    /// Energy of the tangential equalization of unequal sides (added to;
-    /// `None` where it is not booked: without plasticity).
-    pub de: Option<&'a mut [f64]>,
+    /// Energy of the tangential equalization of unequal sides over the
+    /// chunk (added to, as its [`chunk_sum`]; `None` where it is not booked:
+    /// without plasticity).
+    pub de: Option<&'a mut f64>,
 }
 
 kernel! {
@@ -236,14 +237,10 @@ fn kinematics_loop<const BOOK: bool>(inp: &KinematicsIn, out: KinematicsOut) {
         &mut dr[..len],
         &mut r[..len],
     );
-    let de = match de {
-        Some(de) => &mut de[..len],
-        None => &mut [],
-    };
     let mut scratch = Scratch::lend();
     let lanes = scratch.lanes();
     // Gather: the new centre vectors, both spins and both shear moduli.
-    let [d0, d1, d2, wi0, wi1, wi2, wj0, wj1, wj2, gi, gj, _] = lanes;
+    let [d0, d1, d2, wi0, wi1, wi2, wj0, wj1, wj2, gi, gj, booked] = lanes;
     let (d, wi, wj) = ([d0, d1, d2], [wi0, wi1, wi2], [wj0, wj1, wj2]);
     for l in 0..len {
         let (i, j) = (pi[l] as usize, pj[l] as usize);
@@ -314,9 +311,30 @@ fn kinematics_loop<const BOOK: bool>(inp: &KinematicsIn, out: KinematicsOut) {
         dr[l] = r_new - r_old;
         r[l] = r_new;
         if BOOK {
-            de[l] += if a != b { lost } else { 0.0 };
+            booked[l] = if a != b { lost } else { 0.0 };
         }
     }
+    if let (true, Some(de)) = (BOOK, de) {
+        *de += chunk_sum(&booked[..len]);
+    }
+}
+
+/// The sum of a chunk's per-pair values in a fixed order (eight running
+/// sums over the values in turn, then those eight in order), so that it is
+/// the same for any thread count and vectorizes.
+#[inline(always)]
+pub fn chunk_sum(v: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let mut blocks = v.chunks_exact(8);
+    for b in &mut blocks {
+        for (a, x) in acc.iter_mut().zip(b) {
+            *a += x;
+        }
+    }
+    for (a, x) in acc.iter_mut().zip(blocks.remainder()) {
+        *a += x;
+    }
+    acc.iter().sum()
 }
 
 /// Inputs of the normal split (F11) for one chunk of pairs.
@@ -857,6 +875,28 @@ mod tests {
             assert_eq!(split(1, 5, book), fresh, "booked: {book}");
         }
     }
+    /// A chunk's sum is eight running sums over its values in turn, added
+    /// in order (so the same bits wherever the chunk is summed), and within
+    /// rounding of the exact sum.
+    #[test]
+    fn a_chunk_sum_adds_eight_running_sums_in_order() {
+        let v: Vec<f64> = (0..203)
+            .map(|l| (l as f64 * 0.37).sin() * 10f64.powi(l % 7))
+            .collect();
+        let mut acc = [0.0f64; 8];
+        for (l, x) in v.iter().enumerate() {
+            acc[l % 8] += x;
+        }
+        let want = acc[1..].iter().fold(acc[0], |s, a| s + a);
+        assert_eq!(chunk_sum(&v).to_bits(), want.to_bits());
+        let mut sorted = v.clone();
+        sorted.sort_by(|a, b| a.abs().total_cmp(&b.abs()));
+        let exact: f64 = sorted.iter().sum();
+        let size: f64 = v.iter().map(|x| x.abs()).sum();
+        assert!((chunk_sum(&v) - exact).abs() <= 1e-14 * size);
+        assert_eq!(chunk_sum(&v[..5]), v[..5].iter().sum::<f64>());
+    }
+
     /// With one material the kernels fill its constants instead of looking
     /// them up pair by pair; that must give the bits of the lookup (here
     /// through a second, identical material, so that the lookup runs).
@@ -906,7 +946,7 @@ mod tests {
             };
             let (mut ti, mut tj, mut rv) = (tau_i.clone(), tau_j.clone(), rvec.clone());
             let mut r: Vec<f64> = rvec.iter().map(|x| x.length()).collect();
-            let (mut d, mut de) = (vec![0.0; CHUNK], vec![0.0; CHUNK]);
+            let (mut d, mut de) = (vec![0.0; CHUNK], 0.0);
             let out = KinematicsOut {
                 tau_i: &mut ti,
                 tau_j: &mut tj,
@@ -932,12 +972,12 @@ mod tests {
             let (mut sigma, mut lost) = (vec![0.0; CHUNK], vec![0.0; CHUNK]);
             normal_split(&inp, &mut sigma, &mut lost);
             let v3 = ti.iter().chain(&tj).flat_map(|t| t.to_array());
-            (v3.chain(d).chain(de).chain(sigma).chain(lost))
+            (v3.chain(d).chain([de]).chain(sigma).chain(lost))
                 .map(f64::to_bits)
                 .collect()
         };
         let one = run(&[c], &[0; 7]);
-        assert!(one.iter().filter(|&&b| b != 0).count() > 6 * CHUNK);
+        assert!(one.iter().filter(|&&b| b != 0).count() > 5 * CHUNK);
         assert_eq!(one, run(&[c, c], &[0, 1, 1, 0, 1, 0, 1]));
     }
 }

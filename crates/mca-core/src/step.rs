@@ -34,7 +34,6 @@ use crate::math::Sym;
 use crate::sim::{Dimension, Simulation};
 use crate::state::{BreakEvent, BreakMode, Elements, PairState, Pairs};
 use glam::DVec3;
-use rayon::iter::Either;
 use rayon::prelude::*;
 use std::time::{Duration, Instant};
 
@@ -164,15 +163,10 @@ pub struct Workspace {
     trial: Vec<f64>,
     /// Mean-stress increment per element.
     dm: Vec<f64>,
-    /// Per-pair energy dissipated in a stage (plasticity) [J]; empty
-    /// without plasticity.
+    /// Per-pair energy dissipated by the plastic return [J] (zero between
+    /// returns; empty without plasticity). The other stages sum what they
+    /// book per chunk of pairs.
     de: Vec<f64>,
-    /// Per-pair energy dissipated by friction in a step [J]; empty while
-    /// there can be no contacts.
-    de_fric: Vec<f64>,
-    /// Per-pair energy dissipated by the K3 cap of breaking pairs [J];
-    /// empty without a time of bond breaking.
-    de_break: Vec<f64>,
 
     /// Per-element result of the plastic return: (M, σ'_mean, σ*_mean), or
     /// None if the element stayed elastic (empty without plasticity).
@@ -224,18 +218,11 @@ impl Workspace {
         self.r = pairs.rvec.iter().map(|v| v.length()).collect();
         self.trial = vec![0.0; np];
         self.dm = vec![0.0; n];
-        // The energy buffers only where their law can act.
-        let sized = |needed: bool| if needed { vec![0.0; np] } else { Vec::new() };
-        let contacts = self.has_fracture || pairs.state.contains(&PairState::Contact);
-        let breaking = materials.iter().any(|m| {
-            m.fracture.is_some()
-                && m.kinetics
-                    .as_ref()
-                    .is_some_and(|k| k.breaking_time.time(1.0) > 0.0)
-        });
-        self.de = sized(self.has_plasticity);
-        self.de_fric = sized(contacts);
-        self.de_break = sized(breaking);
+        self.de = if self.has_plasticity {
+            vec![0.0; np]
+        } else {
+            Vec::new()
+        };
         self.plastic = if self.has_plasticity {
             vec![None; n]
         } else {
@@ -256,16 +243,6 @@ impl Workspace {
 
     fn is_stale(&self, el: &Elements, pairs: &Pairs) -> bool {
         self.inc_start.len() != el.len() + 1 || self.dr.len() != pairs.len()
-    }
-}
-
-/// The chunks of [`CHUNK`] pairs of a per-pair buffer, or `None` for each
-/// of the `np` pairs' chunks if the buffer is not allocated (empty).
-fn opt_chunks(v: &mut [f64], np: usize) -> impl IndexedParallelIterator<Item = Option<&mut [f64]>> {
-    if v.is_empty() {
-        Either::Left((0..np.div_ceil(CHUNK)).into_par_iter().map(|_| None))
-    } else {
-        Either::Right(v.par_chunks_mut(CHUNK).map(Some))
     }
 }
 
@@ -765,7 +742,6 @@ impl Simulation {
     /// Stage 3: pair kinematics, objective rotation and the tangential law
     /// ([`kernels::pair_kinematics`] over chunks of pairs).
     fn pair_kinematics(&mut self) {
-        let np = self.pairs.len();
         let e = &self.elements;
         let ws = &mut self.ws;
         let p = &mut self.pairs;
@@ -783,28 +759,36 @@ impl Simulation {
             q_j: &p.q_j[k0..],
             area: &p.area[k0..],
         };
-        (
+        let book = ws.has_plasticity;
+        let booked: Vec<f64> = (
             p.tau_i.par_chunks_mut(CHUNK),
             p.tau_j.par_chunks_mut(CHUNK),
             p.rvec.par_chunks_mut(CHUNK),
             ws.dr.par_chunks_mut(CHUNK),
             ws.r.par_chunks_mut(CHUNK),
-            opt_chunks(&mut ws.de, np),
         )
             .into_par_iter()
             .with_min_len(MIN_CHUNKS)
             .enumerate()
-            .for_each(|(c, (tau_i, tau_j, rvec, dr, r, de))| {
+            .map(|(c, (tau_i, tau_j, rvec, dr, r))| {
+                let mut de = 0.0;
                 let out = kernels::KinematicsOut {
                     tau_i,
                     tau_j,
                     rvec,
                     dr,
                     r,
-                    de,
+                    de: book.then_some(&mut de),
                 };
                 kernels::pair_kinematics(&inp(c * CHUNK), out);
-            });
+                de
+            })
+            .collect();
+        // Sides left unequal by a one-sided plastic correction are pulled
+        // together by the tangential split: plastic work.
+        if book {
+            self.energy.plastic += booked.iter().sum::<f64>();
+        }
     }
 
     /// Stage 4 (F13b): Δσ_mean ≈ K Δθ, Δθ_i = Σ_j S q⁰_ij Δr / (r⁰ Ω_i).
@@ -917,31 +901,38 @@ impl Simulation {
             self.fill_bond_means(&mut bond_means);
         }
         let bond_means_in = self.ws.has_plasticity.then_some(&bond_means[..]);
-        let np = self.pairs.len();
         let p = &mut self.pairs;
         let ws = &mut self.ws;
         let (dr, dm, r, consts) = (&ws.dr, &ws.dm, &ws.r, &ws.consts);
         let (pi, pj, qi, qj, state, area) = (&p.i, &p.j, &p.q_i, &p.q_j, &p.state, &p.area);
         let (p_t0, p_s0, p_tau0) = (&p.break_t0, &p.break_s0, &p.break_tau0);
-        (
+        // The energies the chunks book: plastic (the pulling together of
+        // unequal sides), friction and the K3 cap (each only where its law
+        // can act).
+        let (book_plastic, book_friction, book_cap) = (
+            ws.has_plasticity,
+            ws.has_fracture || self.contacts > 0,
+            self.breaking > 0,
+        );
+        let booked: Vec<[f64; 3]> = (
             p.sigma_i.par_chunks_mut(CHUNK),
             p.sigma_j.par_chunks_mut(CHUNK),
             p.tau_i.par_chunks_mut(CHUNK),
             p.tau_j.par_chunks_mut(CHUNK),
-            opt_chunks(&mut ws.de, np),
-            opt_chunks(&mut ws.de_fric, np),
-            opt_chunks(&mut ws.de_break, np),
         )
             .into_par_iter()
             .with_min_len(MIN_CHUNKS)
             .enumerate()
-            .for_each(|(c, (si, sj, taui, tauj, mut de, mut dfric, mut dbreak))| {
+            .map(|(c, (si, sj, taui, tauj))| {
                 let k0 = c * CHUNK;
                 let len = si.len();
                 // Every pair's split as a bond (vectorized), then the law of
                 // its state.
                 let mut bond = [0.0f64; CHUNK];
                 let mut lost = [0.0f64; CHUNK];
+                // The energies booked, per pair.
+                let (mut plastic, mut friction, mut cap) =
+                    ([0.0f64; CHUNK], [0.0f64; CHUNK], [0.0f64; CHUNK]);
                 let inp = kernels::NormalIn {
                     dm,
                     material: mat,
@@ -969,9 +960,7 @@ impl Simulation {
                             // Sides left unequal by a one-sided plastic
                             // correction are pulled together by the split;
                             // the energy that takes is booked as plastic.
-                            if let Some(de) = de.as_deref_mut() {
-                                de[l] += lost[l];
-                            }
+                            plastic[l] = lost[l];
                             si[l] = bond[l];
                             sj[l] = bond[l];
                         }
@@ -1012,9 +1001,7 @@ impl Simulation {
                                 taui[l] *= f;
                                 tauj[l] *= f;
                             }
-                            dbreak
-                                .as_deref_mut()
-                                .expect("breaking pairs have an energy buffer")[l] = energy;
+                            cap[l] = energy;
                         }
                         PairState::Contact => {
                             let (_, _, mi, mj) = ends();
@@ -1039,9 +1026,7 @@ impl Simulation {
                                     // S q/(2G) |τ*|² f (1 − f) per side (the
                                     // predictor τ* itself never did work).
                                     let w = f * (1.0 - f) * area[k];
-                                    dfric
-                                        .as_deref_mut()
-                                        .expect("contacts have an energy buffer")[l] = w
+                                    friction[l] = w
                                         * (qi[k] * taui[l].length_squared() / (2.0 * a.g)
                                             + qj[k] * tauj[l].length_squared() / (2.0 * b.g));
                                     taui[l] *= f;
@@ -1056,18 +1041,30 @@ impl Simulation {
                         }
                     }
                 }
-            });
+                let sum = |book: bool, v: &[f64]| {
+                    if book {
+                        kernels::chunk_sum(&v[..len])
+                    } else {
+                        0.0
+                    }
+                };
+                [
+                    sum(book_plastic, &plastic),
+                    sum(book_friction, &friction),
+                    sum(book_cap, &cap),
+                ]
+            })
+            .collect();
         self.ws.bond_means = bond_means;
-        if self.ws.has_plasticity {
-            // Equalization of sides (after plastic corrections) and the
-            // pass-A tangential equalization share the buffer with friction.
-            self.energy.plastic += det_sum_clear(&mut self.ws.de);
-            self.energy.friction += det_sum_clear(&mut self.ws.de_fric);
-        } else if self.contacts > 0 {
-            self.energy.friction += det_sum_clear(&mut self.ws.de_fric);
+        let total = |e: usize| booked.iter().map(|b| b[e]).sum::<f64>();
+        if book_plastic {
+            self.energy.plastic += total(0);
         }
-        if self.breaking > 0 {
-            self.energy.fracture += det_sum_clear(&mut self.ws.de_break);
+        if book_friction {
+            self.energy.friction += total(1);
+        }
+        if book_cap {
+            self.energy.fracture += total(2);
         }
     }
 
@@ -1666,7 +1663,41 @@ impl Simulation {
                 (&mut seq[..len], &mut mean[..len]),
             );
             let mut found = Vec::new();
-            for &l in &bonds[..m] {
+            let bonds = &bonds[..m];
+            // A chunk whose bonds all take one material's constant
+            // incubation time (one material, or several with the same
+            // strengths) runs the window in loops over its bonds, with the
+            // step's slot bookkeeping decided once per loop: the bits of the
+            // per-bond form below.
+            let first = of[bonds[0] as usize];
+            let one = first.is_some_and(|f| {
+                (bonds.iter()).all(|&l| of[l as usize].is_some_and(|o| std::ptr::eq(o, f)))
+            });
+            if let (Some((w, chis, eqs)), Some(f), true) = (win.as_mut(), first, one) {
+                if let (Some(law), Some(clock)) = (f.law, &f.clock) {
+                    let (mut g, mut chi) = ([0.0f64; CHUNK], [0.0f64; CHUNK]);
+                    let (g, chi) = (&mut g[..m], &mut chi[..m]);
+                    for (g, &l) in g.iter_mut().zip(bonds) {
+                        let l = l as usize;
+                        let sc = strength.get(k0 + l).map_or(f.sc, |s| f.sc * s);
+                        *g = 0.5 * ((eqs[l] as f64).max(0.0) + seq[l].max(0.0)) / sc;
+                    }
+                    Window::add_clocked_all(w, levels, bonds, g, clock);
+                    Window::chi_clocked_all(w, levels, bonds, clock, law.max_time(), chi);
+                    for (&chi, &l) in chi.iter().zip(bonds) {
+                        let l = l as usize;
+                        let (c0, e0) = (chis[l] as f64, eqs[l] as f64);
+                        chis[l] = chi as f32;
+                        eqs[l] = seq[l] as f32;
+                        if chi >= 1.0 {
+                            let f = ((1.0 - c0) / (chi - c0)).clamp(0.0, 1.0);
+                            found.push((k0 + l, e0 + f * (seq[l] - e0), mean[l], t + f * dt));
+                        }
+                    }
+                    return found;
+                }
+            }
+            for &l in bonds {
                 let l = l as usize;
                 let k = k0 + l;
                 let Some(f) = of[l] else {
