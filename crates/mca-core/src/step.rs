@@ -61,19 +61,6 @@ pub fn det_sum_by(n: usize, f: impl Fn(usize) -> f64 + Sync) -> f64 {
     parts.iter().sum()
 }
 
-/// [`det_sum`] of a buffer, leaving it zero (in the same pass).
-fn det_sum_clear(v: &mut [f64]) -> f64 {
-    let parts: Vec<f64> = v
-        .par_chunks_mut(SUM_CHUNK)
-        .map(|c| {
-            let s = c.iter().sum();
-            c.fill(0.0);
-            s
-        })
-        .collect();
-    parts.iter().sum()
-}
-
 /// Which gather of the step.
 enum Gather<'a> {
     /// The gather of the step's stresses: every element, σ_zz with ν.
@@ -1471,6 +1458,10 @@ impl Simulation {
             Some(removed)
         };
         let de = &mut self.ws.de;
+        // The energy the corrections remove, summed in the order the few
+        // yielded path visits the pairs (each pair once, from its yielded
+        // element of lower index), whichever path runs.
+        let mut removed_sum = 0.0;
         if !few_yielded {
             (
                 p.sigma_i.par_iter_mut(),
@@ -1487,6 +1478,17 @@ impl Simulation {
                         *de = removed;
                     }
                 });
+            for &y in &yielded {
+                for &c in &inc[start[y] as usize..start[y + 1] as usize] {
+                    let k = (c >> 1) as usize;
+                    let o = if c & 1 == 1 { pi[k] } else { pj[k] } as usize;
+                    if (plastic[o].is_some() && o <= y) || state[k] != PairState::Bonded {
+                        continue;
+                    }
+                    removed_sum += de[k];
+                    de[k] = 0.0;
+                }
+            }
         } else {
             // With few yielding elements only their pairs are visited: each
             // pair once, from its yielded element of lower index (so by the
@@ -1512,7 +1514,6 @@ impl Simulation {
                         prefetch(w, c as usize);
                         prefetch(qi, k);
                         prefetch(qj, k);
-                        prefetch(de, k);
                     }
                 }
                 if let Some(&z) = yielded.get(n + 2 * AHEAD) {
@@ -1542,7 +1543,7 @@ impl Simulation {
                         }
                     }
                     if let Some(removed) = correct(k, si, sj, taui, tauj) {
-                        de[k] = removed;
+                        removed_sum += removed;
                     }
                 }
                 let inp = kernels::GatherIn {
@@ -1562,7 +1563,7 @@ impl Simulation {
                 (stress[y], force[y], torque[y], trace[y]) = new;
             }
         }
-        self.energy.plastic += det_sum_clear(&mut self.ws.de);
+        self.energy.plastic += removed_sum;
         self.ws.bond_means = bond_means;
         if !few_yielded {
             self.gather_stress_force(Gather::Only(&yielded));
@@ -1970,23 +1971,6 @@ mod tests {
 
     fn bits<'a>(v: impl IntoIterator<Item = &'a f64>) -> Vec<u64> {
         v.into_iter().map(|x| x.to_bits()).collect()
-    }
-
-    /// The one-pass clear of an energy buffer books what `det_sum` does,
-    /// bit for bit, on several chunks of sums and a ragged last one, and
-    /// leaves the buffer zero.
-    #[test]
-    fn summing_and_clearing_a_buffer_is_its_det_sum() {
-        let n = 3 * SUM_CHUNK + 17;
-        let mut v: Vec<f64> = (0..n)
-            .map(|k| (k as f64 * 0.37).sin() * 1e-3 / (1.0 + k as f64))
-            .collect();
-        let want = det_sum(&v);
-        // A plain serial sum rounds differently here, so equal bits mean
-        // the same chunks.
-        assert_ne!(v.iter().sum::<f64>().to_bits(), want.to_bits());
-        assert_eq!(det_sum_clear(&mut v).to_bits(), want.to_bits());
-        assert!(v.iter().all(|x| x.to_bits() == 0));
     }
 
     fn vec_bits(v: &[DVec3]) -> Vec<u64> {
