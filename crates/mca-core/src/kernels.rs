@@ -577,6 +577,9 @@ pub struct PairTerms {
     /// The Love terms of sides i and j: the diagonal, then the doubled
     /// off-diagonal yz, xz, xy.
     pub love: [[[f64; SWEEP]; 6]; 2],
+    /// The bonded-trace terms of sides i and j: the trace of the Love term
+    /// for a bond, 0 for any other pair.
+    pub trace: [[f64; SWEEP]; 2],
 }
 
 impl Default for PairTerms {
@@ -585,6 +588,7 @@ impl Default for PairTerms {
             force: [[0.0; SWEEP]; 3],
             torque: [[[0.0; SWEEP]; 3]; 2],
             love: [[[0.0; SWEEP]; 6]; 2],
+            trace: [[0.0; SWEEP]; 2],
         }
     }
 }
@@ -608,10 +612,12 @@ fn terms_impl(inp: &GatherIn, b0: usize, len: usize, out: &mut PairTerms) {
     let (w, area) = (&inp.w[2 * b0..2 * (b0 + len)], &inp.area[b.clone()]);
     let (rvec, r) = (&inp.rvec[b.clone()], &inp.r[b.clone()]);
     let (si, sj) = (&inp.sigma_i[b.clone()], &inp.sigma_j[b.clone()]);
-    let (taui, tauj) = (&inp.tau_i[b.clone()], &inp.tau_j[b]);
+    let (taui, tauj) = (&inp.tau_i[b.clone()], &inp.tau_j[b.clone()]);
+    let state = &inp.state[b];
     for l in 0..len {
         let side = [(si[l], taui[l], w[2 * l]), (sj[l], tauj[l], w[2 * l + 1])];
-        pair_term(out, l, rvec[l], r[l], area[l], side);
+        let bonded = state[l] == PairState::Bonded;
+        pair_term(out, l, rvec[l], r[l], area[l], side, bonded);
     }
 }
 
@@ -624,12 +630,13 @@ fn terms_at_impl(inp: &GatherIn, at: &[u32], out: &mut PairTerms) {
             (inp.sigma_i[q], inp.tau_i[q], inp.w[2 * q]),
             (inp.sigma_j[q], inp.tau_j[q], inp.w[2 * q + 1]),
         ];
-        pair_term(out, l, inp.rvec[q], inp.r[q], inp.area[q], side);
+        let bonded = inp.state[q] == PairState::Bonded;
+        pair_term(out, l, inp.rvec[q], inp.r[q], inp.area[q], side, bonded);
     }
 }
 
 /// Column `l` of [`PairTerms`] for a pair of centre vector `rvec`, length
-/// `r` and area `area`, with each side's (σ, τ, w).
+/// `r` and area `area`, with each side's (σ, τ, w), a bond if `bonded`.
 #[inline(always)]
 fn pair_term(
     out: &mut PairTerms,
@@ -638,6 +645,7 @@ fn pair_term(
     r: f64,
     area: f64,
     side: [(f64, DVec3, f64); 2],
+    bonded: bool,
 ) {
     let nn = unit(rvec, r);
     let [(si, ti, _), (sj, tj, _)] = side;
@@ -656,6 +664,7 @@ fn pair_term(
             out.love[k][c][l] = d[c];
             out.love[k][3 + c][l] = off[c];
         }
+        out.trace[k][l] = if bonded { d[0] + d[1] + d[2] } else { 0.0 };
     }
 }
 

@@ -917,9 +917,9 @@ impl Simulation {
                 // its state.
                 let mut bond = [0.0f64; CHUNK];
                 let mut lost = [0.0f64; CHUNK];
-                // The energies booked, per pair.
-                let (mut plastic, mut friction, mut cap) =
-                    ([0.0f64; CHUNK], [0.0f64; CHUNK], [0.0f64; CHUNK]);
+                // The energies the contacts' friction and the caps of
+                // breaking pairs dissipate, summed in pair order.
+                let (mut friction, mut cap) = (0.0, 0.0);
                 let inp = kernels::NormalIn {
                     dm,
                     material: mat,
@@ -946,8 +946,8 @@ impl Simulation {
                         PairState::Bonded => {
                             // Sides left unequal by a one-sided plastic
                             // correction are pulled together by the split;
-                            // the energy that takes is booked as plastic.
-                            plastic[l] = lost[l];
+                            // the energy that takes (`lost`) is booked as
+                            // plastic.
                             si[l] = bond[l];
                             sj[l] = bond[l];
                         }
@@ -988,9 +988,11 @@ impl Simulation {
                                 taui[l] *= f;
                                 tauj[l] *= f;
                             }
-                            cap[l] = energy;
+                            cap += energy;
+                            lost[l] = 0.0;
                         }
                         PairState::Contact => {
+                            lost[l] = 0.0;
                             let (_, _, mi, mj) = ends();
                             let (a, b) = (&consts[mi as usize], &consts[mj as usize]);
                             let r0 = qi[k] + qj[k];
@@ -1013,7 +1015,7 @@ impl Simulation {
                                     // S q/(2G) |τ*|² f (1 − f) per side (the
                                     // predictor τ* itself never did work).
                                     let w = f * (1.0 - f) * area[k];
-                                    friction[l] = w
+                                    friction += w
                                         * (qi[k] * taui[l].length_squared() / (2.0 * a.g)
                                             + qj[k] * tauj[l].length_squared() / (2.0 * b.g));
                                     taui[l] *= f;
@@ -1028,18 +1030,12 @@ impl Simulation {
                         }
                     }
                 }
-                let sum = |book: bool, v: &[f64]| {
-                    if book {
-                        kernels::chunk_sum(&v[..len])
-                    } else {
-                        0.0
-                    }
+                let plastic = if book_plastic {
+                    kernels::chunk_sum(&lost[..len])
+                } else {
+                    0.0
                 };
-                [
-                    sum(book_plastic, &plastic),
-                    sum(book_friction, &friction),
-                    sum(book_cap, &cap),
-                ]
+                [plastic, friction, cap]
             })
             .collect();
         self.ws.bond_means = bond_means;
@@ -1194,7 +1190,7 @@ impl Simulation {
         let plane = self.dimension == Dimension::PlaneStrain;
         let p = &self.pairs;
         let consts = &ws.consts[..];
-        let (pi, pj, state) = (&p.i[..], &p.j[..], &p.state[..]);
+        let (pi, pj) = (&p.i[..], &p.j[..]);
         let inp = gather_in(ws, p);
         let e = &mut self.elements;
         let (vol, mat) = (&e.volume[..], &e.material[..]);
@@ -1239,8 +1235,9 @@ impl Simulation {
             bt.fill(0.0);
             let mut terms = kernels::PairTerms::default();
             // Pair q's terms (column l) added to the ends of it in the range.
+            // A pair's bonded-trace term is 0 unless it is a bond: adding it
+            // leaves the sum's bits (which start at +0 and so are never −0).
             let mut add = |terms: &kernels::PairTerms, l: usize, q: usize| {
-                let bonded = state[q] == PairState::Bonded;
                 for (side, k) in [(0, pi[q]), (1, pj[q])] {
                     let Some(d) = (k as usize).checked_sub(e0).filter(|&d| d < st.len()) else {
                         continue;
@@ -1258,9 +1255,7 @@ impl Simulation {
                     for c in 0..6 {
                         s[c] += lv[c][l];
                     }
-                    if bonded {
-                        bt[d] += lv[0][l] + lv[1][l] + lv[2][l];
-                    }
+                    bt[d] += terms.trace[side][l];
                 }
             };
             let mut b0 = lo;
