@@ -1659,41 +1659,7 @@ impl Simulation {
                 (&mut seq[..len], &mut mean[..len]),
             );
             let mut found = Vec::new();
-            let bonds = &bonds[..m];
-            // A chunk whose bonds all take one material's constant
-            // incubation time (one material, or several with the same
-            // strengths) runs the window in loops over its bonds, with the
-            // step's slot bookkeeping decided once per loop: the bits of the
-            // per-bond form below.
-            let first = of[bonds[0] as usize];
-            let one = first.is_some_and(|f| {
-                (bonds.iter()).all(|&l| of[l as usize].is_some_and(|o| std::ptr::eq(o, f)))
-            });
-            if let (Some((w, chis, eqs)), Some(f), true) = (win.as_mut(), first, one) {
-                if let (Some(law), Some(clock)) = (f.law, &f.clock) {
-                    let (mut g, mut chi) = ([0.0f64; CHUNK], [0.0f64; CHUNK]);
-                    let (g, chi) = (&mut g[..m], &mut chi[..m]);
-                    for (g, &l) in g.iter_mut().zip(bonds) {
-                        let l = l as usize;
-                        let sc = strength.get(k0 + l).map_or(f.sc, |s| f.sc * s);
-                        *g = 0.5 * ((eqs[l] as f64).max(0.0) + seq[l].max(0.0)) / sc;
-                    }
-                    Window::add_clocked_all(w, levels, bonds, g, clock);
-                    Window::chi_clocked_all(w, levels, bonds, clock, law.max_time(), chi);
-                    for (&chi, &l) in chi.iter().zip(bonds) {
-                        let l = l as usize;
-                        let (c0, e0) = (chis[l] as f64, eqs[l] as f64);
-                        chis[l] = chi as f32;
-                        eqs[l] = seq[l] as f32;
-                        if chi >= 1.0 {
-                            let f = ((1.0 - c0) / (chi - c0)).clamp(0.0, 1.0);
-                            found.push((k0 + l, e0 + f * (seq[l] - e0), mean[l], t + f * dt));
-                        }
-                    }
-                    return found;
-                }
-            }
-            for &l in bonds {
+            for &l in &bonds[..m] {
                 let l = l as usize;
                 let k = k0 + l;
                 let Some(f) = of[l] else {

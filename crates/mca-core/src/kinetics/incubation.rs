@@ -163,69 +163,6 @@ impl Window {
         self.window_sum(c.cur, c.phase) / t_inc
     }
 
-    /// [`Window::add_clocked`] for a chunk's windows: `g[b]` is added to
-    /// `windows[at[b] · stride]`, with the step's case decided once for all.
-    pub fn add_clocked_all(
-        windows: &mut [Window],
-        stride: usize,
-        at: &[u16],
-        g: &[f64],
-        c: &StepClock,
-    ) {
-        let pairs = at.iter().map(|&l| l as usize * stride).zip(g);
-        if c.t + c.dt <= c.boundary {
-            for (l, &g) in pairs {
-                windows[l].partial += (g * c.dt) as f32;
-            }
-        } else if c.single {
-            let (before, after) = (c.boundary - c.t, c.t + c.dt - c.boundary);
-            for (l, &g) in pairs {
-                let w = &mut windows[l];
-                w.slots[c.k] = w.partial + (g * before) as f32;
-                w.partial = (g * after) as f32;
-            }
-        } else {
-            for (l, &g) in pairs {
-                windows[l].add(g, c.t, c.dt, c.slot);
-            }
-        }
-    }
-
-    /// [`Window::chi_clocked`] of `windows[at[b] · stride]` into `chi[b]`,
-    /// with the ring's current slot a constant of the loop.
-    pub fn chi_clocked_all(
-        windows: &[Window],
-        stride: usize,
-        at: &[u16],
-        c: &StepClock,
-        t_inc: f64,
-        chi: &mut [f64],
-    ) {
-        fn fill<const CUR: usize>(
-            w: &[Window],
-            stride: usize,
-            at: &[u16],
-            phase: f64,
-            t_inc: f64,
-            chi: &mut [f64],
-        ) {
-            for (&l, chi) in at.iter().zip(chi) {
-                *chi = w[l as usize * stride].ring_sum::<CUR>(phase) / t_inc;
-            }
-        }
-        let f = match c.cur {
-            0 => fill::<0>,
-            1 => fill::<1>,
-            2 => fill::<2>,
-            3 => fill::<3>,
-            4 => fill::<4>,
-            5 => fill::<5>,
-            6 => fill::<6>,
-            _ => fill::<7>,
-        };
-        f(windows, stride, at, c.phase, t_inc, chi)
-    }
-
     /// The integral over the last `len` ≤ [`SLOTS`]·`slot` before `t` of a
     /// ring with slots of length `slot`: the partial slot, the full slots
     /// behind it, and the fraction of the next one still inside.
