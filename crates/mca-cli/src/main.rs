@@ -962,13 +962,8 @@ fn check(
     // On a pool of the run's threads, as `mca run` steps.
     let mut probe = built.plan.sim;
     let steps = (PROBE_ELEMENT_STEPS / n).clamp(2.0, 50.0) as usize;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads as usize)
-        .build()
-        .map_err(|e| Fail {
-            code: 1,
-            message: format!("cannot start {threads} threads: {e}"),
-        })?;
+    let pool =
+        mca_io::job::thread_pool(threads as usize).map_err(|message| Fail { code: 1, message })?;
     probe.timed_steps(&pool, 1);
     let elapsed = probe.timed_steps(&pool, steps);
     let rate = (steps as f64 * n) / elapsed.max(1e-9);

@@ -492,26 +492,6 @@ impl ElementSums {
     }
 }
 
-/// Stage 8 for element `k`: its Love sum, force, torque and bonded trace
-/// over its incidences, in the order of its incidence list, with the
-/// tractions σ n + τ of both sides worked out from the pair stresses.
-///
-/// A scalar loop, built for the baseline only: its AVX2 and AVX-512 builds
-/// measured slower, and so did vectorizing it across incidences or across
-/// elements (the indirect loads cost more than the arithmetic saves).
-#[inline]
-pub fn element_sums(inp: &GatherIn, k: usize) -> ElementSums {
-    sums_impl::<true>(inp, k)
-}
-
-/// Only the force and torque of [`element_sums`] (the same bits), for an
-/// element whose own sides did not change.
-#[inline]
-pub fn element_forces(inp: &GatherIn, k: usize) -> (DVec3, DVec3) {
-    let sums = sums_impl::<false>(inp, k);
-    (sums.force, sums.torque)
-}
-
 /// The Love term of one side, w r sym(n ⊗ (σ n + τ)), before the factor
 /// ½ of its off-diagonal part: its diagonal, and its doubled yz, xz, xy.
 #[inline(always)]
@@ -525,8 +505,15 @@ fn love_term(qcs: f64, nn: DVec3, s: f64, t: DVec3) -> (DVec3, DVec3) {
     (a * b, off)
 }
 
-#[inline(always)]
-fn sums_impl<const LOVE: bool>(inp: &GatherIn, k: usize) -> ElementSums {
+/// Stage 8 for element `k`: its Love sum, force, torque and bonded trace
+/// over its incidences, in the order of its incidence list, with the
+/// tractions σ n + τ of both sides worked out from the pair stresses.
+///
+/// A scalar loop, built for the baseline only: its AVX2 and AVX-512 builds
+/// measured slower, and so did vectorizing it across incidences or across
+/// elements (the indirect loads cost more than the arithmetic saves).
+#[inline]
+pub fn element_sums(inp: &GatherIn, k: usize) -> ElementSums {
     let np = inp.area.len();
     let (w, rvec, r, area) = (&inp.w[..2 * np], &inp.rvec[..np], &inp.r[..np], inp.area);
     let (si, sj) = (&inp.sigma_i[..np], &inp.sigma_j[..np]);
@@ -549,14 +536,12 @@ fn sums_impl<const LOVE: bool>(inp: &GatherIn, k: usize) -> ElementSums {
         let s_area = if side_j { -area[q] } else { area[q] };
         force += s_area * ((si[q] + sj[q]) * nn + tsum);
         torque += qcs * nn.cross(tsum);
-        if LOVE {
-            let (s, t) = if side_j { (sj[q], tj) } else { (si[q], ti) };
-            let (d, o) = love_term(qcs, nn, s, t);
-            diag += d;
-            off += o;
-            if state[q] == PairState::Bonded {
-                bonded_trace += d.x + d.y + d.z;
-            }
+        let (s, t) = if side_j { (sj[q], tj) } else { (si[q], ti) };
+        let (d, o) = love_term(qcs, nn, s, t);
+        diag += d;
+        off += o;
+        if state[q] == PairState::Bonded {
+            bonded_trace += d.x + d.y + d.z;
         }
     }
     ElementSums::halved(force, torque, diag, off, bonded_trace)
@@ -813,8 +798,6 @@ mod tests {
                     .collect()
             };
             assert_eq!(bits(&got), bits(&want), "element {k}");
-            let (f, t) = element_forces(&inp, k);
-            assert_eq!((f, t), (want.force, want.torque));
         }
     }
 

@@ -894,13 +894,9 @@ impl Simulation {
         let (pi, pj, qi, qj, state, area) = (&p.i, &p.j, &p.q_i, &p.q_j, &p.state, &p.area);
         let (p_t0, p_s0, p_tau0) = (&p.break_t0, &p.break_s0, &p.break_tau0);
         // The energies the chunks book: plastic (the pulling together of
-        // unequal sides), friction and the K3 cap (each only where its law
-        // can act).
-        let (book_plastic, book_friction, book_cap) = (
-            ws.has_plasticity,
-            ws.has_fracture || self.contacts > 0,
-            self.breaking > 0,
-        );
+        // unequal sides, only with plasticity), friction and the K3 cap (0
+        // where no contact or breaking pair acts).
+        let book_plastic = ws.has_plasticity;
         let booked: Vec<[f64; 3]> = (
             p.sigma_i.par_chunks_mut(CHUNK),
             p.sigma_j.par_chunks_mut(CHUNK),
@@ -1040,15 +1036,9 @@ impl Simulation {
             .collect();
         self.ws.bond_means = bond_means;
         let total = |e: usize| booked.iter().map(|b| b[e]).sum::<f64>();
-        if book_plastic {
-            self.energy.plastic += total(0);
-        }
-        if book_friction {
-            self.energy.friction += total(1);
-        }
-        if book_cap {
-            self.energy.fracture += total(2);
-        }
+        self.energy.plastic += total(0);
+        self.energy.friction += total(1);
+        self.energy.fracture += total(2);
     }
 
     /// Stage 8: Love stresses, forces and torques; σ_zz in plane strain.
@@ -1359,6 +1349,9 @@ impl Simulation {
             }
         };
         let plastic = &self.ws.plastic;
+        // Pair k from yielded element y to element o is visited from y
+        // unless o yielded too and comes first (each pair once).
+        let visited_from = |y: usize, o: usize| plastic[o].is_none() || o > y;
         let few_yielded = yielded.len().saturating_mul(self.ws.few.unwrap_or(FEW)) < n;
         // The elements that did not yield keep their sides, so of their
         // gather only the force and torque change, by what the corrections
@@ -1452,12 +1445,11 @@ impl Simulation {
             }
             Some(removed)
         };
-        let de = &mut self.ws.de;
         // The energy the corrections remove, summed in the order the few
-        // yielded path visits the pairs (each pair once, from its yielded
-        // element of lower index), whichever path runs.
+        // yielded path visits the pairs, whichever path runs.
         let mut removed_sum = 0.0;
         if !few_yielded {
+            let de = &mut self.ws.de;
             (
                 p.sigma_i.par_iter_mut(),
                 p.sigma_j.par_iter_mut(),
@@ -1477,7 +1469,7 @@ impl Simulation {
                 for &c in &inc[start[y] as usize..start[y + 1] as usize] {
                     let k = (c >> 1) as usize;
                     let o = if c & 1 == 1 { pi[k] } else { pj[k] } as usize;
-                    if (plastic[o].is_some() && o <= y) || state[k] != PairState::Bonded {
+                    if !visited_from(y, o) || state[k] != PairState::Bonded {
                         continue;
                     }
                     removed_sum += de[k];
@@ -1518,7 +1510,7 @@ impl Simulation {
                     let k = (c >> 1) as usize;
                     let (i, j) = (pi[k] as usize, pj[k] as usize);
                     let o = if c & 1 == 1 { i } else { j };
-                    if plastic[o].is_some() && o <= y {
+                    if !visited_from(y, o) {
                         continue;
                     }
                     let (si, sj) = (&mut p.sigma_i[k], &mut p.sigma_j[k]);
@@ -1541,20 +1533,13 @@ impl Simulation {
                         removed_sum += removed;
                     }
                 }
-                let inp = kernels::GatherIn {
-                    inc_start: start,
-                    inc,
-                    w,
-                    area,
-                    rvec: &p.rvec,
-                    r,
-                    sigma_i: &p.sigma_i,
-                    sigma_j: &p.sigma_j,
-                    tau_i: &p.tau_i,
-                    tau_j: &p.tau_j,
-                    state,
-                };
-                let new = gathered(&inp, y, &stress[y], vol[y], plane.then_some(0.0));
+                let new = gathered(
+                    &gather_in(&self.ws, p),
+                    y,
+                    &stress[y],
+                    vol[y],
+                    plane.then_some(0.0),
+                );
                 (stress[y], force[y], torque[y], trace[y]) = new;
             }
         }

@@ -122,6 +122,15 @@ pub struct Resume {
     pub writer: crate::checkpoint::WriterState,
 }
 
+/// The pool of `threads` threads a run steps on (`mca run`, and `mca
+/// check`'s cost probe), or why it cannot be started.
+pub fn thread_pool(threads: usize) -> Result<rayon::ThreadPool, String> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| format!("cannot start {threads} threads: {e}"))
+}
+
 /// [`execute`], or continue a checkpointed run (`resume`), checkpointing
 /// as `control` says. An interrupted run returns with
 /// `outcome.interrupted` set, its checkpoint written and no summary; a run
@@ -143,10 +152,7 @@ pub fn execute_with(
         )
         .map_err(|e| io("cannot write the resolved scenario", e))?;
     }
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .map_err(|e| JobError::Io(format!("cannot start {threads} threads: {e}")))?;
+    let pool = thread_pool(threads).map_err(JobError::Io)?;
     let mut plan = built.plan;
     let fracture = plan.sim.materials.iter().any(|m| m.fracture.is_some());
     let cell = plan.sim.cell.periodic.iter().any(|p| *p);
