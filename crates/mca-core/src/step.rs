@@ -316,6 +316,116 @@ fn prefetch<T>(v: &[T], k: usize) {
     }
 }
 
+/// The element sums a range of the gather's pair sweep adds to: its
+/// elements' stress, force, torque and bonded-trace arrays, from element
+/// `e0` on.
+struct Sink<'a> {
+    e0: usize,
+    f: &'a mut [DVec3],
+    m: &'a mut [DVec3],
+    st: &'a mut [Sym],
+    bt: &'a mut [f64],
+}
+
+/// The sums of one element held while the pairs swept in a row have it as
+/// their first end (`d` its index in the range, [`Run::NONE`] for none).
+#[derive(Clone, Copy)]
+struct Run {
+    d: usize,
+    f: DVec3,
+    m: DVec3,
+    s: [f64; 6],
+    bt: f64,
+}
+
+impl Run {
+    const NONE: Run = Run {
+        d: usize::MAX,
+        f: DVec3::ZERO,
+        m: DVec3::ZERO,
+        s: [0.0; 6],
+        bt: 0.0,
+    };
+}
+
+impl Sink<'_> {
+    /// Index in the range of element `k`, if it is the range's.
+    #[inline(always)]
+    fn local(&self, k: u32) -> Option<usize> {
+        (k as usize)
+            .checked_sub(self.e0)
+            .filter(|&d| d < self.st.len())
+    }
+
+    /// Store the sums a run held.
+    #[inline(always)]
+    fn store(&mut self, r: &Run) {
+        if r.d != usize::MAX {
+            let d = r.d;
+            (self.f[d], self.m[d], self.st[d].0, self.bt[d]) = (r.f, r.m, r.s, r.bt);
+        }
+    }
+}
+
+/// Add the terms of the pairs `qs` (column, pair) to the ends of each that
+/// are the range's, in pair order, carrying the run of the first end from
+/// the block before and returning it. No pair of a row with the same first
+/// end has that element as its second end, so holding its sums through the
+/// row gives them the same additions in the same order. A pair's
+/// bonded-trace term is 0 unless it is a bond: adding it leaves the sum's
+/// bits (which start at +0 and so are never −0).
+#[inline(always)]
+fn sweep_add(
+    terms: &kernels::PairTerms,
+    qs: impl Iterator<Item = (usize, usize)>,
+    (pi, pj): (&[u32], &[u32]),
+    sink: &mut Sink,
+    mut run: Run,
+) -> Run {
+    let mut first = if run.d == usize::MAX {
+        u32::MAX
+    } else {
+        (sink.e0 + run.d) as u32
+    };
+    for (l, q) in qs {
+        let fq = DVec3::new(terms.force[0][l], terms.force[1][l], terms.force[2][l]);
+        if pi[q] != first {
+            first = pi[q];
+            sink.store(&run);
+            run = match sink.local(first) {
+                Some(d) => Run {
+                    d,
+                    f: sink.f[d],
+                    m: sink.m[d],
+                    s: sink.st[d].0,
+                    bt: sink.bt[d],
+                },
+                None => Run::NONE,
+            };
+        }
+        if run.d != usize::MAX {
+            run.f += fq;
+            let tq = &terms.torque[0];
+            run.m += DVec3::new(tq[0][l], tq[1][l], tq[2][l]);
+            for (s, lv) in run.s.iter_mut().zip(&terms.love[0]) {
+                *s += lv[l];
+            }
+            run.bt += terms.trace[0][l];
+        }
+        let Some(d) = sink.local(pj[q]) else {
+            continue;
+        };
+        sink.f[d] -= fq;
+        let tq = &terms.torque[1];
+        sink.m[d] += DVec3::new(tq[0][l], tq[1][l], tq[2][l]);
+        for (s, lv) in sink.st[d].0.iter_mut().zip(&terms.love[1]) {
+            *s += lv[l];
+        }
+        sink.bt[d] += terms.trace[1][l];
+    }
+    run
+}
+
 /// A force and torque that keep the motion in the plane (plane strain).
 #[inline(always)]
 fn in_plane(mut force: DVec3, mut torque: DVec3) -> (DVec3, DVec3) {
@@ -1224,46 +1334,25 @@ impl Simulation {
             m.fill(DVec3::ZERO);
             bt.fill(0.0);
             let mut terms = kernels::PairTerms::default();
-            // Pair q's terms (column l) added to the ends of it in the range.
-            // A pair's bonded-trace term is 0 unless it is a bond: adding it
-            // leaves the sum's bits (which start at +0 and so are never −0).
-            let mut add = |terms: &kernels::PairTerms, l: usize, q: usize| {
-                for (side, k) in [(0, pi[q]), (1, pj[q])] {
-                    let Some(d) = (k as usize).checked_sub(e0).filter(|&d| d < st.len()) else {
-                        continue;
-                    };
-                    let fq = DVec3::new(terms.force[0][l], terms.force[1][l], terms.force[2][l]);
-                    if side == 0 {
-                        f[d] += fq;
-                    } else {
-                        f[d] -= fq;
-                    }
-                    let tq = &terms.torque[side];
-                    m[d] += DVec3::new(tq[0][l], tq[1][l], tq[2][l]);
-                    let lv = &terms.love[side];
-                    let s = &mut st[d].0;
-                    for c in 0..6 {
-                        s[c] += lv[c][l];
-                    }
-                    bt[d] += terms.trace[side][l];
-                }
-            };
+            // Each block's terms added to the ends of its pairs in the range
+            // (`sweep_add`).
+            let mut sink = Sink { e0, f, m, st, bt };
+            let mut run = Run::NONE;
             let mut b0 = lo;
             while b0 < hi {
                 let len = (hi - b0).min(kernels::SWEEP);
                 kernels::pair_terms(&inp, b0, len, &mut terms);
-                for l in 0..len {
-                    add(&terms, l, b0 + l);
-                }
+                run = sweep_add(&terms, (b0..b0 + len).enumerate(), (pi, pj), &mut sink, run);
                 b0 += len;
             }
             // Then the listed pairs, all after the window.
             for at in listed.chunks(kernels::SWEEP) {
                 kernels::pair_terms_at(&inp, at, &mut terms);
-                for (l, &q) in at.iter().enumerate() {
-                    add(&terms, l, q as usize);
-                }
+                let qs = at.iter().map(|&q| q as usize).enumerate();
+                run = sweep_add(&terms, qs, (pi, pj), &mut sink, run);
             }
+            sink.store(&run);
+            let Sink { f, m, st, bt, .. } = sink;
             for d in 0..st.len() {
                 let k = e0 + d;
                 let raw = st[d].0;
