@@ -248,6 +248,25 @@ fn bonded_sum(incs: &[u32], state: &[PairState], w: &[f64], value: impl Fn(usize
     s
 }
 
+/// The indices, in order, of the entries `v[k]` for which `keep(k, &v[k])`:
+/// scanned by chunk in parallel, each chunk listing its own (most list
+/// none). A parallel filter over every index, which collects item by item,
+/// took as long as the fracture check itself for the breaking pairs.
+fn listed<T: Sync>(v: &[T], keep: impl Fn(usize, &T) -> bool + Sync) -> Vec<usize> {
+    let parts: Vec<Vec<usize>> = v
+        .par_chunks(MIN_LEN)
+        .enumerate()
+        .map(|(c, chunk)| {
+            let k0 = c * MIN_LEN;
+            (chunk.iter().enumerate())
+                .filter(|&(l, x)| keep(k0 + l, x))
+                .map(|(l, _)| k0 + l)
+                .collect()
+        })
+        .collect();
+    parts.concat()
+}
+
 /// What the element gather and the pair sweep read: the incidence lists
 /// and the pair state after the stress update.
 fn gather_in<'a>(ws: &'a Workspace, p: &'a Pairs) -> kernels::GatherIn<'a> {
@@ -1420,9 +1439,7 @@ impl Simulation {
                     *out = Some((r.m, r.mean, old_mean));
                 }
             });
-        let yielded: Vec<usize> = (self.ws.plastic.par_iter().enumerate())
-            .filter_map(|(k, p)| p.map(|_| k))
-            .collect();
+        let yielded = listed(&self.ws.plastic, |_, p| p.is_some());
         if yielded.is_empty() {
             return;
         }
@@ -1897,13 +1914,9 @@ impl Simulation {
     fn end_breaking(&mut self) -> Vec<usize> {
         let t = self.time + self.dt;
         let p = &self.pairs;
-        (0..p.len())
-            .into_par_iter()
-            .with_min_len(MIN_LEN)
-            .filter(|&k| {
-                p.state[k] == PairState::Breaking && t >= p.break_t0[k] + self.breaking_time(k)
-            })
-            .collect()
+        listed(&p.state, |k, s| {
+            *s == PairState::Breaking && t >= p.break_t0[k] + self.breaking_time(k)
+        })
     }
 
     /// The pairs of the elements `elements`, in increasing order, each once.
@@ -2014,6 +2027,20 @@ mod tests {
 
     /// The profiling examples' table: a line per stage, in the order of
     /// the names, each its time over the element-steps in ns.
+    #[test]
+    fn listed_gives_the_indices_of_a_filter_in_order() {
+        let v: Vec<u32> = (0..5 * MIN_LEN as u32 + 17)
+            .map(|k| k.wrapping_mul(2_654_435_761) % 97)
+            .collect();
+        let keep = |k: usize, x: &u32| *x < 5 && k % 3 != 1;
+        let want: Vec<usize> = (0..v.len()).filter(|&k| keep(k, &v[k])).collect();
+        assert!(
+            want.len() > 50 && want[want.len() - 1] > 4 * MIN_LEN,
+            "{want:?}"
+        );
+        assert_eq!(listed(&v, keep), want);
+    }
+
     #[test]
     fn stage_times_per_element_step_are_listed_by_name() {
         let mut t = StageTimers::default();
