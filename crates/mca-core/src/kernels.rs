@@ -363,6 +363,10 @@ pub struct NormalIn<'a> {
     /// stress and the pair areas, for the energy of pulling the sides
     /// together.
     pub equalize: Option<(&'a [f64], &'a [f64])>,
+    /// With the pairs' current lengths and states: `sigma` is r σ for a
+    /// bond and 0 for any other pair instead (the mean corrector's
+    /// addends).
+    pub bond_lengths: Option<(&'a [f64], &'a [PairState])>,
 }
 
 kernel! {
@@ -416,6 +420,16 @@ fn normal_impl(inp: &NormalIn, sigma: &mut [f64], lost: &mut [f64]) {
         let sp = side(l);
         sigma[l] =
             crate::law::elastic::normal_split(si[l], sj[l], dr[l], dmi[l], dmj[l], &sp).sigma;
+    }
+    if let Some((r, state)) = inp.bond_lengths {
+        let (r, state) = (&r[..len], &state[..len]);
+        for l in 0..len {
+            sigma[l] = if state[l] == PairState::Bonded {
+                r[l] * sigma[l]
+            } else {
+                0.0
+            };
+        }
     }
     if let Some((_, area)) = inp.equalize {
         let (area, lost) = (&area[..len], &mut lost[..len]);
@@ -853,6 +867,7 @@ mod tests {
                 sigma_j,
                 dr,
                 equalize: book.then_some((&bond_mean[..], &area[..])),
+                bond_lengths: None,
             };
             let (mut sigma, mut lost) = (vec![0.0; len], vec![0.0; len]);
             normal_split(&inp, &mut sigma, if book { &mut lost } else { &mut [] });
@@ -960,6 +975,7 @@ mod tests {
                 sigma_j: &sigma_j,
                 dr: &dr,
                 equalize: Some((&bond_mean, &area)),
+                bond_lengths: None,
             };
             let (mut sigma, mut lost) = (vec![0.0; CHUNK], vec![0.0; CHUNK]);
             normal_split(&inp, &mut sigma, &mut lost);
@@ -971,5 +987,69 @@ mod tests {
         let one = run(&[c], &[0; 7]);
         assert!(one.iter().filter(|&&b| b != 0).count() > 5 * CHUNK);
         assert_eq!(one, run(&[c, c], &[0, 1, 1, 0, 1, 0, 1]));
+    }
+
+    /// With the pairs' lengths and states, the normal split gives the mean
+    /// corrector's addends: r σ for a bond, 0 for a contact or a breaking
+    /// pair.
+    #[test]
+    fn the_split_with_bond_lengths_gives_r_sigma_for_bonds_only() {
+        let c = ElasticConstants {
+            g: 12e9,
+            k: 20e9,
+            d: 1.0 - 2.0 * 12e9 / (3.0 * 20e9),
+            nu: 0.25,
+            contact_modulus: 24e9,
+            friction: 0.5,
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut vals = |n: usize, lo: f64, hi: f64| -> Vec<f64> {
+            (0..n).map(|_| rng.gen_range(lo..hi)).collect()
+        };
+        let (dm, q_i, q_j) = (
+            vals(7, -1e6, 1e6),
+            vals(CHUNK, 1e-4, 1e-3),
+            vals(CHUNK, 1e-4, 1e-3),
+        );
+        let (sigma_i, sigma_j, dr) = (
+            vals(CHUNK, -5e6, 5e6),
+            vals(CHUNK, -5e6, 5e6),
+            vals(CHUNK, -1e-6, 1e-6),
+        );
+        let r = vals(CHUNK, 1e-3, 2e-3);
+        let states = [
+            PairState::Bonded,
+            PairState::Contact,
+            PairState::Bonded,
+            PairState::Breaking,
+        ];
+        let state: Vec<PairState> = (0..CHUNK).map(|l| states[l % 4]).collect();
+        let i: Vec<u32> = (0..CHUNK as u32).map(|l| l % 7).collect();
+        let j: Vec<u32> = (0..CHUNK as u32).map(|l| (l * 3 + 1) % 7).collect();
+        let split = |lengths: bool| -> Vec<f64> {
+            let inp = NormalIn {
+                dm: &dm,
+                material: &[0; 7],
+                consts: &[c],
+                i: &i,
+                j: &j,
+                q_i: &q_i,
+                q_j: &q_j,
+                sigma_i: &sigma_i,
+                sigma_j: &sigma_j,
+                dr: &dr,
+                equalize: None,
+                bond_lengths: lengths.then_some((&r[..], &state[..])),
+            };
+            let mut sigma = vec![f64::NAN; CHUNK];
+            normal_split(&inp, &mut sigma, &mut []);
+            sigma
+        };
+        let (plain, addends) = (split(false), split(true));
+        for l in 0..CHUNK {
+            let want = if l % 2 == 0 { r[l] * plain[l] } else { 0.0 };
+            assert!(plain[l] != 0.0, "pair {l}: a zero stress proves nothing");
+            assert_eq!(addends[l].to_bits(), want.to_bits(), "pair {l}");
+        }
     }
 }

@@ -146,7 +146,8 @@ pub struct Workspace {
     dr: Vec<f64>,
     /// Current distance per pair.
     r: Vec<f64>,
-    /// Trial normal stress per pair.
+    /// Per pair: the mean corrector's addend r σ_trial, the current length
+    /// times the trial normal stress, for a bond; 0 for any other pair.
     trial: Vec<f64>,
     /// Mean-stress increment per element.
     dm: Vec<f64>,
@@ -930,7 +931,7 @@ impl Simulation {
         let mat = &self.elements.material;
         let p = &self.pairs;
         let ws = &mut self.ws;
-        let (dr, dm, consts) = (&ws.dr, &ws.dm, &ws.consts);
+        let (dr, r, dm, consts) = (&ws.dr, &ws.r, &ws.dm, &ws.consts);
         ws.trial
             .par_chunks_mut(CHUNK)
             .with_min_len(MIN_CHUNKS)
@@ -949,6 +950,9 @@ impl Simulation {
                     sigma_j: &p.sigma_j[k0..],
                     dr: &dr[k0..],
                     equalize: None,
+                    // What the mean corrector adds (so that it looks up
+                    // neither the state nor the length of a pair).
+                    bond_lengths: Some((&r[k0..], &p.state[k0..])),
                 };
                 kernels::normal_split(&inp, tr, &mut []);
             });
@@ -957,19 +961,21 @@ impl Simulation {
     /// Stage 6 (F13c): Δσ_mean = (Love mean of the trial stresses) − σ_mean(n).
     fn mean_corrector(&mut self) {
         let e = &self.elements;
-        let state = &self.pairs.state[..];
         let plane = self.dimension == Dimension::PlaneStrain;
         let ws = &mut self.ws;
-        let (start, inc, trial, r) = (&ws.inc_start[..], &ws.inc[..], &ws.trial[..], &ws.r[..]);
+        let (start, inc, trial) = (&ws.inc_start[..], &ws.inc[..], &ws.trial[..]);
         let (w, consts, vol, bt) = (&ws.w[..], &ws.consts[..], &e.volume[..], &e.bond_trace[..]);
         ws.dm
             .par_iter_mut()
             .with_min_len(MIN_LEN)
             .enumerate()
             .for_each(|(k, dm)| {
-                // q_current S = (S q⁰/r⁰) r.
+                // q_current S = (S q⁰/r⁰) r. The bonded sum of
+                // `bonded_sum`: a pair that is not a bond adds w · 0 = +0,
+                // which leaves the sum's bits (it starts at +0).
                 let incs = &inc[start[k] as usize..start[k + 1] as usize];
-                let s = bonded_sum(incs, state, w, |q| r[q] * trial[q]);
+                let s =
+                    (incs.iter()).fold(0.0, |s, &c| s + w[c as usize] * trial[(c >> 1) as usize]);
                 // The increment of the bonds' own Love mean: contacts are
                 // left out of both ends (spec F13b/F13c), otherwise an
                 // opening crack would pump tension into the remaining bonds.
@@ -1057,6 +1063,7 @@ impl Simulation {
                     sigma_j: sj,
                     dr: &dr[k0..],
                     equalize: bond_means_in.map(|b| (b, &area[k0..])),
+                    bond_lengths: None,
                 };
                 kernels::normal_split(&inp, &mut bond[..len], &mut lost[..len]);
                 for l in 0..len {
