@@ -904,19 +904,24 @@ mod tests {
         assert_eq!(chunk_sum(&v[..5]), v[..5].iter().sum::<f64>());
     }
 
-    /// With one material the kernels fill its constants instead of looking
-    /// them up pair by pair; that must give the bits of the lookup (here
-    /// through a second, identical material, so that the lookup runs).
-    #[test]
-    fn one_materials_constants_give_the_bits_of_their_lookup() {
-        let c = ElasticConstants {
+    /// The elastic constants of the kernels' one-material tests.
+    fn constants() -> ElasticConstants {
+        ElasticConstants {
             g: 12e9,
             k: 20e9,
             d: 1.0 - 2.0 * 12e9 / (3.0 * 20e9),
             nu: 0.25,
             contact_modulus: 24e9,
             friction: 0.5,
-        };
+        }
+    }
+
+    /// With one material the kernels fill its constants instead of looking
+    /// them up pair by pair; that must give the bits of the lookup (here
+    /// through a second, identical material, so that the lookup runs).
+    #[test]
+    fn one_materials_constants_give_the_bits_of_their_lookup() {
+        let c = constants();
         let mut rng = ChaCha8Rng::seed_from_u64(23);
         let mut vals = |n: usize, scale: f64| -> Vec<f64> {
             (0..n).map(|_| rng.gen_range(-1.0..1.0) * scale).collect()
@@ -994,14 +999,7 @@ mod tests {
     /// pair.
     #[test]
     fn the_split_with_bond_lengths_gives_r_sigma_for_bonds_only() {
-        let c = ElasticConstants {
-            g: 12e9,
-            k: 20e9,
-            d: 1.0 - 2.0 * 12e9 / (3.0 * 20e9),
-            nu: 0.25,
-            contact_modulus: 24e9,
-            friction: 0.5,
-        };
+        let c = constants();
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let mut vals = |n: usize, lo: f64, hi: f64| -> Vec<f64> {
             (0..n).map(|_| rng.gen_range(lo..hi)).collect()
