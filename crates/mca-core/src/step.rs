@@ -235,8 +235,9 @@ impl Workspace {
 }
 
 /// Σ over an element's bonded incidences of its side weight S q⁰/r⁰ times
-/// `value(pair)`: the sums of the volumetric predictor and the mean
-/// corrector, which leave contacts and breaking pairs out (spec F13b/F13c).
+/// `value(pair)`: the sum of the volumetric predictor, which leaves
+/// contacts and breaking pairs out (spec F13b; the mean corrector's, F13c,
+/// leaves them out through its addends, which are 0 for them).
 #[inline(always)]
 fn bonded_sum(incs: &[u32], state: &[PairState], w: &[f64], value: impl Fn(usize) -> f64) -> f64 {
     let mut s = 0.0;
@@ -970,7 +971,7 @@ impl Simulation {
             .with_min_len(MIN_LEN)
             .enumerate()
             .for_each(|(k, dm)| {
-                // q_current S = (S q⁰/r⁰) r. The bonded sum of
+                // q_current S = (S q⁰/r⁰) r. Over the bonds only, as in
                 // `bonded_sum`: a pair that is not a bond adds w · 0 = +0,
                 // which leaves the sum's bits (it starts at +0).
                 let incs = &inc[start[k] as usize..start[k + 1] as usize];
@@ -2032,8 +2033,7 @@ mod tests {
         bits(&v.iter().flat_map(|x| x.to_array()).collect::<Vec<_>>())
     }
 
-    /// The profiling examples' table: a line per stage, in the order of
-    /// the names, each its time over the element-steps in ns.
+    /// `listed` gives what a serial filter gives, across its chunks.
     #[test]
     fn listed_gives_the_indices_of_a_filter_in_order() {
         let v: Vec<u32> = (0..5 * MIN_LEN as u32 + 17)
@@ -2048,6 +2048,8 @@ mod tests {
         assert_eq!(listed(&v, keep), want);
     }
 
+    /// The profiling examples' table: a line per stage, in the order of
+    /// the names, each its time over the element-steps in ns.
     #[test]
     fn stage_times_per_element_step_are_listed_by_name() {
         let mut t = StageTimers::default();
