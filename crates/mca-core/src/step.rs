@@ -44,12 +44,6 @@ const MIN_CHUNKS: usize = MIN_LEN / CHUNK;
 /// Indices per chunk of the sums that do not depend on the thread count.
 const SUM_CHUNK: usize = 4096;
 
-/// Sum in fixed chunks, so that the result does not depend on the number of
-/// threads.
-pub fn det_sum(v: &[f64]) -> f64 {
-    det_sum_by(v.len(), |k| v[k])
-}
-
 /// Σ f(k) over k < n in fixed chunks of indices, each summed in order and
 /// the chunks' sums in order, so that the result does not depend on the
 /// number of threads.
@@ -349,7 +343,9 @@ struct Sink<'a> {
 }
 
 /// The sums of one element held while the pairs swept in a row have it as
-/// their first end (`d` its index in the range, [`Run::NONE`] for none).
+/// their first end (`d` its index in the range, [`Run::NONE`] for none: a
+/// sentinel rather than an `Option`, whose sums the compiler kept in memory
+/// instead of registers).
 #[derive(Clone, Copy)]
 struct Run {
     d: usize,
