@@ -184,6 +184,18 @@ pub struct Workspace {
     /// [`FEW`] unless set (tests set 0 and `usize::MAX` to take one way or
     /// the other always).
     few: Option<usize>,
+    /// Per element: the lowest index among it and the other ends of its
+    /// pairs (empty without plasticity).
+    lowest: Vec<u32>,
+    /// The runs the few-yielded plastic return splits the yielded elements
+    /// into: one per thread unless set (tests set other counts).
+    few_runs: Option<usize>,
+    /// What the few-yielded plastic return's runs leave ([`Later`]), kept
+    /// from step to step for their room.
+    later: Vec<Later>,
+    /// Whether the few-yielded plastic return's runs go one after another,
+    /// last first (tests: what one run takes from another then shows).
+    few_backwards: bool,
 }
 
 impl Workspace {
@@ -211,6 +223,20 @@ impl Workspace {
             Vec::new()
         };
 
+        self.lowest = if self.has_plasticity {
+            let (start, inc) = (&self.inc_start, &self.inc);
+            (0..n)
+                .map(|k| {
+                    let list = &inc[start[k] as usize..start[k + 1] as usize];
+                    list.iter().fold(k as u32, |lo, &c| {
+                        let q = (c >> 1) as usize;
+                        lo.min(if c & 1 == 1 { pairs.i[q] } else { pairs.j[q] })
+                    })
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
         self.sorted = (1..np).find(|&p| pairs.i[p] < pairs.i[p - 1]).unwrap_or(np);
         let r0 = |p: usize| pairs.q_i[p] + pairs.q_j[p];
         self.w = (0..np)
@@ -314,6 +340,82 @@ fn gathered(
     element_result(&kernels::element_sums(inp, k), vol, before)
 }
 
+/// What the plastic return's correction of a pair reads: the pairs' ends,
+/// contact-point distances, areas and states, and the elements' returns,
+/// materials and bonds' own mean stresses.
+struct Corrections<'a> {
+    pi: &'a [u32],
+    pj: &'a [u32],
+    qi: &'a [f64],
+    qj: &'a [f64],
+    area: &'a [f64],
+    state: &'a [PairState],
+    plastic: &'a [Option<(f64, f64, f64)>],
+    consts: &'a [ElasticConstants],
+    material: &'a [u16],
+    bond_means: &'a [f64],
+}
+
+impl Corrections<'_> {
+    /// Pair k's sides corrected by their elements' returns, and the energy
+    /// that removes (None if neither element yielded).
+    #[inline(always)]
+    fn apply(
+        &self,
+        k: usize,
+        si: &mut f64,
+        sj: &mut f64,
+        taui: &mut DVec3,
+        tauj: &mut DVec3,
+    ) -> Option<f64> {
+        let Corrections {
+            pi,
+            pj,
+            qi,
+            qj,
+            area,
+            state,
+            plastic,
+            consts,
+            material,
+            bond_means,
+        } = self;
+        let (i, j) = (pi[k] as usize, pj[k] as usize);
+        if state[k] != PairState::Bonded || (plastic[i].is_none() && plastic[j].is_none()) {
+            return None;
+        }
+        let mut removed = 0.0;
+        for (el, q, s, t) in [(i, qi[k], si, taui), (j, qj[k], sj, tauj)] {
+            if let Some((m, mean, old)) = plastic[el] {
+                let c = &consts[material[el] as usize];
+                // The bonds' own mean moves with the element's.
+                let (mb0, mb1) = (bond_means[el], bond_means[el] + mean - old);
+                let (s0, t0) = (*s, *t);
+                (*s, *t) = side_after_return((m, mean, old), s0, t0);
+                // Dissipation of a return, 2 B(new, trial − new) with
+                // B the bilinear form of the side energy
+                // (S q/4G)(σ² − D σ m + |τ|²): the trial itself never
+                // did work, only the corrected stress did.
+                let (ds, dmb, dt) = (s0 - *s, mb0 - mb1, t0 - *t);
+                removed += area[k] * q / (2.0 * c.g)
+                    * (*s * ds - 0.5 * c.d * (*s * dmb + mb1 * ds) + t.dot(dt));
+            }
+        }
+        Some(removed)
+    }
+}
+
+/// What a run of the few-yielded plastic return leaves to be made after
+/// all runs, each in the order of its visits: the force changes of the
+/// elements it does not own, the yielded elements it does not own to be
+/// gathered anew, and the energies its corrections removed.
+#[derive(Clone, Debug, Default)]
+struct Later {
+    changes: Vec<(usize, (DVec3, DVec3))>,
+    gathers: Vec<usize>,
+    removed: Vec<f64>,
+}
+
 /// How many yielded elements ahead the few-yielded plastic return asks for
 /// the pairs it will visit.
 const AHEAD: usize = 4;
@@ -322,12 +424,71 @@ const AHEAD: usize = 4;
 /// off x86-64): a hint for a loop about to visit scattered data.
 #[inline(always)]
 fn prefetch<T>(v: &[T], k: usize) {
+    prefetch_at(v.as_ptr(), v.len(), k);
+}
+
+/// [`prefetch`] of element `k` of the `len` from `ptr`.
+#[inline(always)]
+fn prefetch_at<T>(ptr: *const T, len: usize, k: usize) {
     #[cfg(target_arch = "x86_64")]
-    if let Some(x) = v.get(k) {
+    if k < len {
         use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
         // SAFETY: a prefetch reads nothing and cannot fault; the pointer is
-        // to a live element anyway.
-        unsafe { _mm_prefetch::<_MM_HINT_T0>((x as *const T).cast()) };
+        // to a live element anyway (in bounds).
+        unsafe { _mm_prefetch::<_MM_HINT_T0>(ptr.wrapping_add(k).cast()) };
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (ptr, len, k);
+}
+
+/// A slice that several threads write at indices none of the others
+/// touches meanwhile (the few-yielded plastic return's runs, each working
+/// on its own elements and pairs).
+struct Scattered<T> {
+    ptr: *mut T,
+    len: usize,
+}
+
+// SAFETY: the threads that share a `Scattered` access disjoint indices
+// (see `at`), as they could through `split_at_mut` were the indices
+// contiguous.
+unsafe impl<T: Send> Send for Scattered<T> {}
+unsafe impl<T: Send> Sync for Scattered<T> {}
+
+impl<T> Scattered<T> {
+    fn new(v: &mut [T]) -> Self {
+        Scattered {
+            ptr: v.as_mut_ptr(),
+            len: v.len(),
+        }
+    }
+
+    /// Index `k`.
+    ///
+    /// # Safety
+    /// No other thread may access index `k` while the reference lives.
+    #[allow(clippy::mut_from_ref)]
+    #[inline(always)]
+    unsafe fn at(&self, k: usize) -> &mut T {
+        assert!(k < self.len);
+        // SAFETY: in bounds; exclusive by the caller's promise.
+        unsafe { &mut *self.ptr.add(k) }
+    }
+
+    /// [`prefetch`] of index `k`.
+    #[inline(always)]
+    fn prefetch(&self, k: usize) {
+        prefetch_at(self.ptr, self.len, k);
+    }
+
+    /// The whole slice, read-only.
+    ///
+    /// # Safety
+    /// No thread may write an index the caller reads while it lives.
+    #[inline(always)]
+    unsafe fn all(&self) -> &[T] {
+        // SAFETY: the caller's promise.
+        unsafe { std::slice::from_raw_parts(self.ptr, self.len) }
     }
 }
 
@@ -1513,6 +1674,7 @@ impl Simulation {
                 });
         }
         let mut bond_means = std::mem::take(&mut self.ws.bond_means);
+        let mut later = std::mem::take(&mut self.ws.later);
         self.fill_bond_means(&mut bond_means);
         let e = &mut self.elements;
         let (material, vol) = (&e.material, &e.volume);
@@ -1524,36 +1686,17 @@ impl Simulation {
         );
         let p = &mut self.pairs;
         let (pi, pj, qi, qj, area, state) = (&p.i, &p.j, &p.q_i, &p.q_j, &p.area, &p.state);
-        // Pair k's sides corrected by their elements' returns, and the energy
-        // that removes (None if neither element yielded).
-        let correct = |k: usize,
-                       si: &mut f64,
-                       sj: &mut f64,
-                       taui: &mut DVec3,
-                       tauj: &mut DVec3|
-         -> Option<f64> {
-            let (i, j) = (pi[k] as usize, pj[k] as usize);
-            if state[k] != PairState::Bonded || (plastic[i].is_none() && plastic[j].is_none()) {
-                return None;
-            }
-            let mut removed = 0.0;
-            for (el, q, s, t) in [(i, qi[k], si, taui), (j, qj[k], sj, tauj)] {
-                if let Some((m, mean, old)) = plastic[el] {
-                    let c = &consts[material[el] as usize];
-                    // The bonds' own mean moves with the element's.
-                    let (mb0, mb1) = (bond_means[el], bond_means[el] + mean - old);
-                    let (s0, t0) = (*s, *t);
-                    (*s, *t) = side_after_return((m, mean, old), s0, t0);
-                    // Dissipation of a return, 2 B(new, trial − new) with
-                    // B the bilinear form of the side energy
-                    // (S q/4G)(σ² − D σ m + |τ|²): the trial itself never
-                    // did work, only the corrected stress did.
-                    let (ds, dmb, dt) = (s0 - *s, mb0 - mb1, t0 - *t);
-                    removed += area[k] * q / (2.0 * c.g)
-                        * (*s * ds - 0.5 * c.d * (*s * dmb + mb1 * ds) + t.dot(dt));
-                }
-            }
-            Some(removed)
+        let corrections = Corrections {
+            pi,
+            pj,
+            qi,
+            qj,
+            area,
+            state,
+            plastic,
+            consts,
+            material,
+            bond_means: &bond_means,
         };
         // The energy the corrections remove, summed in the order the few
         // yielded path visits the pairs, whichever path runs.
@@ -1571,7 +1714,7 @@ impl Simulation {
                 .with_min_len(MIN_LEN)
                 .enumerate()
                 .for_each(|(k, (si, sj, taui, tauj, de))| {
-                    if let Some(removed) = correct(k, si, sj, taui, tauj) {
+                    if let Some(removed) = corrections.apply(k, si, sj, taui, tauj) {
                         *de = removed;
                     }
                 });
@@ -1593,68 +1736,159 @@ impl Simulation {
             // a yielded element's pairs are final (those to a yielded one of
             // lower index were corrected at its visit), so it is gathered
             // anew then, while they are in the cache.
+            //
+            // The yielded elements are split into runs of consecutive ones,
+            // visited in parallel. A run owns the elements from its first
+            // yielded one on whose pairs all end there too: every yielded
+            // element with a pair to an owned one is the run's or a later
+            // run's. So a run visits all the pairs of a yielded element it
+            // owns, and is the first to reach an owned one that did not
+            // yield; it gathers anew the one, and adds the force changes of
+            // the other, at once, and no other run sees them meanwhile.
+            // What the runs leave (the elements they do not own: near the
+            // starts of later runs, or across a periodic boundary) is made
+            // after them, in the order of the runs and each run's in the
+            // order of its visits, as are the sums of the energies the
+            // corrections remove. That gives the bits of one visit after
+            // another, for any number of runs.
             let (w, r) = (&self.ws.w[..], &self.ws.r[..]);
-            for (n, &y) in yielded.iter().enumerate() {
-                if let Some(&z) = yielded.get(n + AHEAD) {
-                    for &c in &inc[start[z] as usize..start[z + 1] as usize] {
-                        let k = (c >> 1) as usize;
-                        prefetch(pi, k);
-                        prefetch(pj, k);
-                        prefetch(state, k);
-                        prefetch(&p.sigma_i, k);
-                        prefetch(&p.sigma_j, k);
-                        prefetch(&p.tau_i, k);
-                        prefetch(&p.tau_j, k);
-                        prefetch(&p.rvec, k);
-                        prefetch(r, k);
-                        prefetch(area, k);
-                        prefetch(w, c as usize);
-                        prefetch(qi, k);
-                        prefetch(qj, k);
-                    }
-                }
-                if let Some(&z) = yielded.get(n + 2 * AHEAD) {
-                    prefetch(inc, start[z] as usize);
-                }
-                for &c in &inc[start[y] as usize..start[y + 1] as usize] {
-                    let k = (c >> 1) as usize;
-                    let (i, j) = (pi[k] as usize, pj[k] as usize);
-                    let o = if c & 1 == 1 { i } else { j };
-                    if !visited_from(y, o) {
-                        continue;
-                    }
-                    let (si, sj) = (&mut p.sigma_i[k], &mut p.sigma_j[k]);
-                    let (taui, tauj) = (&mut p.tau_i[k], &mut p.tau_j[k]);
-                    // A bond with one yielded end: the change of the
-                    // other end's force, from the sides before.
-                    let one_yielded = match (plastic[i], plastic[j]) {
-                        (Some(ret), None) => Some((j, ret, 2 * k as u32 + 1, *si, *taui)),
-                        (None, Some(ret)) => Some((i, ret, 2 * k as u32, *sj, *tauj)),
-                        _ => None,
-                    };
-                    if let Some((to, ret, c, s0, t0)) = one_yielded {
-                        if state[k] == PairState::Bonded {
-                            let at = bond_geometry(&p.rvec, r, area, w, c);
-                            let change = force_change(ret, s0, t0, at);
-                            add_force_change(&mut force[to], &mut torque[to], change, plane);
+            let lowest = &self.ws.lowest[..];
+            let m = yielded.len();
+            let runs = (self.ws.few_runs)
+                .unwrap_or_else(rayon::current_num_threads)
+                .clamp(1, m);
+            let first = |t: usize| m * t / runs;
+            let rvec = &p.rvec[..];
+            let (sigma_i, sigma_j) = (
+                Scattered::new(&mut p.sigma_i),
+                Scattered::new(&mut p.sigma_j),
+            );
+            let (tau_i, tau_j) = (Scattered::new(&mut p.tau_i), Scattered::new(&mut p.tau_j));
+            let (forces, torques) = (Scattered::new(force), Scattered::new(torque));
+            let (stresses, traces) = (Scattered::new(stress), Scattered::new(trace));
+            let inc_start = &self.ws.inc_start[..];
+            // Element y gathered anew from its pairs.
+            //
+            // SAFETY (for the callers): no other thread writes y, its pairs
+            // or their sides meanwhile.
+            let regather = |y: usize| unsafe {
+                let inp = kernels::GatherIn {
+                    inc_start,
+                    inc,
+                    w,
+                    area,
+                    rvec,
+                    r,
+                    sigma_i: sigma_i.all(),
+                    sigma_j: sigma_j.all(),
+                    tau_i: tau_i.all(),
+                    tau_j: tau_j.all(),
+                    state,
+                };
+                let new = gathered(&inp, y, stresses.at(y), vol[y], plane.then_some(0.0));
+                (
+                    *stresses.at(y),
+                    *forces.at(y),
+                    *torques.at(y),
+                    *traces.at(y),
+                ) = new;
+            };
+            let visit = |t: usize, later: &mut Later| {
+                let ys = &yielded[first(t)..first(t + 1)];
+                let lo = if t == 0 { 0 } else { ys[0] };
+                let own = |k: usize| lo == 0 || lowest[k] as usize >= lo;
+                later.changes.clear();
+                later.gathers.clear();
+                later.removed.clear();
+                for (nth, &y) in ys.iter().enumerate() {
+                    if let Some(&z) = ys.get(nth + AHEAD) {
+                        for &c in &inc[start[z] as usize..start[z + 1] as usize] {
+                            let k = (c >> 1) as usize;
+                            prefetch(pi, k);
+                            prefetch(pj, k);
+                            prefetch(state, k);
+                            sigma_i.prefetch(k);
+                            sigma_j.prefetch(k);
+                            tau_i.prefetch(k);
+                            tau_j.prefetch(k);
+                            prefetch(rvec, k);
+                            prefetch(r, k);
+                            prefetch(area, k);
+                            prefetch(w, c as usize);
+                            prefetch(qi, k);
+                            prefetch(qj, k);
                         }
                     }
-                    if let Some(removed) = correct(k, si, sj, taui, tauj) {
-                        removed_sum += removed;
+                    if let Some(&z) = ys.get(nth + 2 * AHEAD) {
+                        prefetch(inc, start[z] as usize);
+                    }
+                    for &c in &inc[start[y] as usize..start[y + 1] as usize] {
+                        let k = (c >> 1) as usize;
+                        let (i, j) = (pi[k] as usize, pj[k] as usize);
+                        let o = if c & 1 == 1 { i } else { j };
+                        if !visited_from(y, o) {
+                            continue;
+                        }
+                        // SAFETY: pair k is visited once, from y, by
+                        // this run; another run gathers anew at once
+                        // only elements all of whose pairs it visits.
+                        let (si, sj, taui, tauj) =
+                            unsafe { (sigma_i.at(k), sigma_j.at(k), tau_i.at(k), tau_j.at(k)) };
+                        // A bond with one yielded end: the change of the
+                        // other end's force, from the sides before.
+                        let one_yielded = match (plastic[i], plastic[j]) {
+                            (Some(ret), None) => Some((j, ret, 2 * k as u32 + 1, *si, *taui)),
+                            (None, Some(ret)) => Some((i, ret, 2 * k as u32, *sj, *tauj)),
+                            _ => None,
+                        };
+                        if let Some((to, ret, c, s0, t0)) = one_yielded {
+                            if state[k] == PairState::Bonded {
+                                let at = bond_geometry(rvec, r, area, w, c);
+                                let change = force_change(ret, s0, t0, at);
+                                if own(to) {
+                                    // SAFETY: `to` is owned: later runs
+                                    // leave its changes to after the runs.
+                                    let (f, mt) = unsafe { (forces.at(to), torques.at(to)) };
+                                    add_force_change(f, mt, change, plane);
+                                } else {
+                                    later.changes.push((to, change));
+                                }
+                            }
+                        }
+                        if let Some(removed) = corrections.apply(k, si, sj, taui, tauj) {
+                            later.removed.push(removed);
+                        }
+                    }
+                    if own(y) {
+                        // SAFETY: y is owned: this run has visited all
+                        // its pairs, and no other run reaches y or them.
+                        regather(y);
+                    } else {
+                        later.gathers.push(y);
                     }
                 }
-                let new = gathered(
-                    &gather_in(&self.ws, p),
-                    y,
-                    &stress[y],
-                    vol[y],
-                    plane.then_some(0.0),
-                );
-                (stress[y], force[y], torque[y], trace[y]) = new;
+            };
+            later.resize_with(runs, Later::default);
+            if self.ws.few_backwards {
+                (later.iter_mut().enumerate().rev()).for_each(|(t, l)| visit(t, l));
+            } else {
+                (later.par_iter_mut().enumerate()).for_each(|(t, l)| visit(t, l));
+            }
+            for run in &later[..runs] {
+                removed_sum = run.removed.iter().fold(removed_sum, |sum, &x| sum + x);
+                for &(to, change) in &run.changes {
+                    // SAFETY: the runs are done.
+                    let (f, mt) = unsafe { (forces.at(to), torques.at(to)) };
+                    add_force_change(f, mt, change, plane);
+                }
+                for &y in &run.gathers {
+                    // SAFETY: the runs are done.
+                    regather(y);
+                }
             }
         }
         self.energy.plastic += removed_sum;
-        self.ws.bond_means = bond_means;
+        (self.ws.bond_means, self.ws.later) = (bond_means, later);
         if !few_yielded {
             self.gather_stress_force(Gather::Only(&yielded));
         }
@@ -2250,6 +2484,44 @@ mod tests {
 
     /// A plastic return that visits only the yielded elements' pairs gives
     /// the run that visiting every pair gives.
+    /// The few-yielded plastic return in any number of runs gives the bits
+    /// of the many-yielded one, in a box and across a periodic boundary
+    /// (whose pairs leave their ends to the work after the runs); run last
+    /// first, any run that took what another makes would change them.
+    #[test]
+    fn the_few_yielded_return_in_runs_gives_the_bits_of_the_many_yielded() {
+        for periodic in [[false; 3], [true, false, false]] {
+            let cases = [
+                (usize::MAX, 1, false),
+                (0, 1, false),
+                (0, 2, false),
+                (0, 5, true),
+                (0, 64, true),
+            ];
+            let runs: Vec<Vec<u64>> = (cases.into_iter())
+                .map(|(few, runs, backwards)| {
+                    let mut s = rock_in(periodic);
+                    (s.ws.few, s.ws.few_runs) = (Some(few), Some(runs));
+                    s.ws.few_backwards = backwards;
+                    drive(&mut s, |_| {});
+                    let yielded = s.elements.plastic_strain.iter().filter(|&&e| e > 0.0);
+                    assert!(yielded.count() > 64);
+                    let (e, p) = (&s.elements, &s.pairs);
+                    let mut out = vec_bits(&e.pos);
+                    out.extend(vec_bits(&e.omega));
+                    out.extend(vec_bits(&p.tau_i));
+                    out.extend(vec_bits(&p.tau_j));
+                    out.extend(bits(p.sigma_i.iter().chain(&p.sigma_j)));
+                    out.extend(bits(&[s.energy.plastic]));
+                    out
+                })
+                .collect();
+            for (k, run) in runs.iter().enumerate().skip(1) {
+                assert!(run == &runs[0], "case {k} in {periodic:?}");
+            }
+        }
+    }
+
     #[test]
     fn visiting_only_the_yielded_pairs_changes_nothing() {
         let runs: Vec<Vec<u64>> = [0, usize::MAX]
