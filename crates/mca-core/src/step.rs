@@ -408,12 +408,14 @@ impl Corrections<'_> {
 /// What a run of the few-yielded plastic return leaves to be made after
 /// all runs, each in the order of its visits: the force changes of the
 /// elements it does not own, the yielded elements it does not own to be
-/// gathered anew, and the energies its corrections removed.
+/// gathered anew, and the energies its corrections removed (the first
+/// run's summed as it goes, from 0, as they come first).
 #[derive(Clone, Debug, Default)]
 struct Later {
     changes: Vec<(usize, (DVec3, DVec3))>,
     gathers: Vec<usize>,
     removed: Vec<f64>,
+    sum: f64,
 }
 
 /// How many yielded elements ahead the few-yielded plastic return asks for
@@ -1800,6 +1802,7 @@ impl Simulation {
                 later.changes.clear();
                 later.gathers.clear();
                 later.removed.clear();
+                later.sum = 0.0;
                 for (nth, &y) in ys.iter().enumerate() {
                     if let Some(&z) = ys.get(nth + AHEAD) {
                         for &c in &inc[start[z] as usize..start[z + 1] as usize] {
@@ -1856,7 +1859,11 @@ impl Simulation {
                             }
                         }
                         if let Some(removed) = corrections.apply(k, si, sj, taui, tauj) {
-                            later.removed.push(removed);
+                            if t == 0 {
+                                later.sum += removed;
+                            } else {
+                                later.removed.push(removed);
+                            }
                         }
                     }
                     if own(y) {
@@ -1875,6 +1882,7 @@ impl Simulation {
                 (later.par_iter_mut().enumerate()).for_each(|(t, l)| visit(t, l));
             }
             for run in &later[..runs] {
+                removed_sum += run.sum;
                 removed_sum = run.removed.iter().fold(removed_sum, |sum, &x| sum + x);
                 for &(to, change) in &run.changes {
                     // SAFETY: the runs are done.
