@@ -368,28 +368,18 @@ impl Corrections<'_> {
         taui: &mut DVec3,
         tauj: &mut DVec3,
     ) -> Option<f64> {
-        let Corrections {
-            pi,
-            pj,
-            qi,
-            qj,
-            area,
-            state,
-            plastic,
-            consts,
-            material,
-            bond_means,
-        } = self;
-        let (i, j) = (pi[k] as usize, pj[k] as usize);
-        if state[k] != PairState::Bonded || (plastic[i].is_none() && plastic[j].is_none()) {
+        let (i, j) = (self.pi[k] as usize, self.pj[k] as usize);
+        if self.state[k] != PairState::Bonded
+            || (self.plastic[i].is_none() && self.plastic[j].is_none())
+        {
             return None;
         }
         let mut removed = 0.0;
-        for (el, q, s, t) in [(i, qi[k], si, taui), (j, qj[k], sj, tauj)] {
-            if let Some((m, mean, old)) = plastic[el] {
-                let c = &consts[material[el] as usize];
+        for (el, q, s, t) in [(i, self.qi[k], si, taui), (j, self.qj[k], sj, tauj)] {
+            if let Some((m, mean, old)) = self.plastic[el] {
+                let c = &self.consts[self.material[el] as usize];
                 // The bonds' own mean moves with the element's.
-                let (mb0, mb1) = (bond_means[el], bond_means[el] + mean - old);
+                let (mb0, mb1) = (self.bond_means[el], self.bond_means[el] + mean - old);
                 let (s0, t0) = (*s, *t);
                 (*s, *t) = side_after_return((m, mean, old), s0, t0);
                 // Dissipation of a return, 2 B(new, trial − new) with
@@ -397,7 +387,7 @@ impl Corrections<'_> {
                 // (S q/4G)(σ² − D σ m + |τ|²): the trial itself never
                 // did work, only the corrected stress did.
                 let (ds, dmb, dt) = (s0 - *s, mb0 - mb1, t0 - *t);
-                removed += area[k] * q / (2.0 * c.g)
+                removed += self.area[k] * q / (2.0 * c.g)
                     * (*s * ds - 0.5 * c.d * (*s * dmb + mb1 * ds) + t.dot(dt));
             }
         }
@@ -2186,12 +2176,8 @@ mod tests {
     use crate::plasticity::{Hardening, Nikolaevsky};
     use crate::{Lattice, Shape, Specimen, SpecimenSpec};
 
-    /// A jittered box of a plastic, brittle rock with contact search.
-    fn rock() -> Simulation {
-        rock_in([false; 3])
-    }
-
-    /// [`rock`], periodic along the axes given.
+    /// A jittered box of a plastic, brittle rock with contact search,
+    /// periodic along the axes given.
     fn rock_in(periodic: [bool; 3]) -> Simulation {
         rock_with(Lattice::Fcc, periodic)
     }
@@ -2491,11 +2477,10 @@ mod tests {
     }
 
     /// A plastic return that visits only the yielded elements' pairs gives
-    /// the run that visiting every pair gives.
-    /// The few-yielded plastic return in any number of runs gives the bits
-    /// of the many-yielded one, in a box and across a periodic boundary
-    /// (whose pairs leave their ends to the work after the runs); run last
-    /// first, any run that took what another makes would change them.
+    /// the run that visiting every pair gives, in any number of runs, in a
+    /// box and across a periodic boundary (whose pairs leave their ends to
+    /// the work after the runs); run last first, any run that took what
+    /// another makes would change it.
     #[test]
     fn the_few_yielded_return_in_runs_gives_the_bits_of_the_many_yielded() {
         for periodic in [[false; 3], [true, false, false]] {
@@ -2516,6 +2501,7 @@ mod tests {
                     assert!(yielded.count() > 64);
                     let (e, p) = (&s.elements, &s.pairs);
                     let mut out = vec_bits(&e.pos);
+                    out.extend(vec_bits(&e.vel));
                     out.extend(vec_bits(&e.omega));
                     out.extend(vec_bits(&p.tau_i));
                     out.extend(vec_bits(&p.tau_j));
@@ -2528,27 +2514,5 @@ mod tests {
                 assert!(run == &runs[0], "case {k} in {periodic:?}");
             }
         }
-    }
-
-    #[test]
-    fn visiting_only_the_yielded_pairs_changes_nothing() {
-        let runs: Vec<Vec<u64>> = [0, usize::MAX]
-            .into_iter()
-            .map(|few| {
-                let mut s = rock();
-                s.ws.few = Some(few);
-                drive(&mut s, |_| {});
-                assert!(s.elements.plastic_strain.iter().any(|&e| e > 0.0));
-                let (e, p) = (&s.elements, &s.pairs);
-                let mut out = vec_bits(&e.pos);
-                out.extend(vec_bits(&e.vel));
-                out.extend(vec_bits(&p.tau_i));
-                out.extend(vec_bits(&p.tau_j));
-                out.extend(bits(p.sigma_i.iter().chain(&p.sigma_j)));
-                out.extend(bits(&[s.energy.plastic]));
-                out
-            })
-            .collect();
-        assert_eq!(runs[0], runs[1]);
     }
 }
