@@ -185,7 +185,8 @@ pub struct Workspace {
     /// the other always).
     few: Option<usize>,
     /// Per element: the lowest index among it and the other ends of its
-    /// pairs (empty without plasticity).
+    /// pairs ([`lowest_neighbours`]; empty until a few-yielded plastic
+    /// return in more than one run needs it).
     lowest: Vec<u32>,
     /// The runs the few-yielded plastic return splits the yielded elements
     /// into: one per thread unless set (tests set other counts).
@@ -223,20 +224,7 @@ impl Workspace {
             Vec::new()
         };
 
-        self.lowest = if self.has_plasticity {
-            let (start, inc) = (&self.inc_start, &self.inc);
-            (0..n)
-                .map(|k| {
-                    let list = &inc[start[k] as usize..start[k + 1] as usize];
-                    list.iter().fold(k as u32, |lo, &c| {
-                        let q = (c >> 1) as usize;
-                        lo.min(if c & 1 == 1 { pairs.i[q] } else { pairs.j[q] })
-                    })
-                })
-                .collect()
-        } else {
-            Vec::new()
-        };
+        self.lowest.clear();
         self.sorted = (1..np).find(|&p| pairs.i[p] < pairs.i[p - 1]).unwrap_or(np);
         let r0 = |p: usize| pairs.q_i[p] + pairs.q_j[p];
         self.w = (0..np)
@@ -393,6 +381,20 @@ impl Corrections<'_> {
         }
         Some(removed)
     }
+}
+
+/// Per element: the lowest index among it and the other ends of its pairs
+/// (the incidence lists `start`, `inc` of `pairs`).
+fn lowest_neighbours(start: &[u32], inc: &[u32], pairs: &Pairs) -> Vec<u32> {
+    (0..start.len() - 1)
+        .map(|k| {
+            let list = &inc[start[k] as usize..start[k + 1] as usize];
+            list.iter().fold(k as u32, |lo, &c| {
+                let q = (c >> 1) as usize;
+                lo.min(if c & 1 == 1 { pairs.i[q] } else { pairs.j[q] })
+            })
+        })
+        .collect()
 }
 
 /// What a run of the few-yielded plastic return leaves to be made after
@@ -1616,6 +1618,12 @@ impl Simulation {
         // unless o yielded too and comes first (each pair once).
         let visited_from = |y: usize, o: usize| plastic[o].is_none() || o > y;
         let few_yielded = yielded.len().saturating_mul(self.ws.few.unwrap_or(FEW)) < n;
+        let runs = (self.ws.few_runs)
+            .unwrap_or_else(rayon::current_num_threads)
+            .clamp(1, yielded.len());
+        if few_yielded && runs > 1 && self.ws.lowest.len() != n {
+            self.ws.lowest = lowest_neighbours(start, inc, &self.pairs);
+        }
         // The elements that did not yield keep their sides, so of their
         // gather only the force and torque change, by what the corrections
         // of their bonds' other sides add ([`force_change`], from the sides
@@ -1746,9 +1754,6 @@ impl Simulation {
             let (w, r) = (&self.ws.w[..], &self.ws.r[..]);
             let lowest = &self.ws.lowest[..];
             let m = yielded.len();
-            let runs = (self.ws.few_runs)
-                .unwrap_or_else(rayon::current_num_threads)
-                .clamp(1, m);
             let first = |t: usize| m * t / runs;
             let rvec = &p.rvec[..];
             let (sigma_i, sigma_j) = (
