@@ -437,23 +437,26 @@ fn prefetch_at<T>(ptr: *const T, len: usize, k: usize) {
 
 /// A slice that several threads write at indices none of the others
 /// touches meanwhile (the few-yielded plastic return's runs, each working
-/// on its own elements and pairs).
-struct Scattered<T> {
+/// on its own elements and pairs). It holds the slice's borrow while it
+/// lives.
+struct Scattered<'a, T> {
     ptr: *mut T,
     len: usize,
+    _borrow: std::marker::PhantomData<&'a mut [T]>,
 }
 
 // SAFETY: the threads that share a `Scattered` access disjoint indices
 // (see `at`), as they could through `split_at_mut` were the indices
 // contiguous.
-unsafe impl<T: Send> Send for Scattered<T> {}
-unsafe impl<T: Send> Sync for Scattered<T> {}
+unsafe impl<T: Send> Send for Scattered<'_, T> {}
+unsafe impl<T: Send> Sync for Scattered<'_, T> {}
 
-impl<T> Scattered<T> {
-    fn new(v: &mut [T]) -> Self {
+impl<'a, T> Scattered<'a, T> {
+    fn new(v: &'a mut [T]) -> Self {
         Scattered {
             ptr: v.as_mut_ptr(),
             len: v.len(),
+            _borrow: std::marker::PhantomData,
         }
     }
 
