@@ -65,7 +65,7 @@ fn main() {
             breaking_time: TimeLaw::Constant(0.5e-6),
         });
         let np = sim.pairs.len();
-        sim.pairs.window = vec![Default::default(); np];
+        sim.pairs.window = mca_core::kinetics::incubation::Windows::zeroed(np);
         sim.pairs.chi_prev = vec![0.0; np];
         sim.pairs.eq_prev = vec![0.0; np];
         sim.contact_detection = true;

@@ -11,6 +11,7 @@
 //! results do not depend on the number of threads (each pair is computed
 //! alone).
 
+use crate::kinetics::incubation::{ring, set_ring, StepClock, WindowRows, SLOTS};
 use crate::law::elastic::{tangential_split, SideParams};
 use crate::loading::Cell;
 use crate::material::ElasticConstants;
@@ -667,6 +668,106 @@ fn pair_term(
     }
 }
 
+/// What [`incubation_clocked`] reads of one chunk of pairs.
+pub struct IncubationIn<'a> {
+    /// The pairs' states: only bonds incubate.
+    pub state: &'a [PairState],
+    /// σ_eq of each pair at the end of the step [Pa].
+    pub seq: &'a [f64],
+    /// σ_c of each pair [Pa].
+    pub sc: &'a [f64],
+    /// The step's slot clock for the incubation time.
+    pub clock: &'a StepClock,
+    /// The incubation time t_inc [s].
+    pub t_inc: f64,
+}
+
+kernel! {
+    /// The incubation (K2) of one chunk of pairs over a step, with a
+    /// constant incubation time: each bond's ring (`rows`, one per pair)
+    /// takes the step's trapezoid of max(σ_eq, 0)/σ_c and gives its χ,
+    /// with the arithmetic of [`Window::add_clocked`] and
+    /// [`Window::chi_clocked`] (so their bits).
+    ///
+    /// [`Window::add_clocked`]: crate::kinetics::incubation::Window::add_clocked
+    /// [`Window::chi_clocked`]: crate::kinetics::incubation::Window::chi_clocked The bonds' χ and σ_eq of
+    /// the last step (`prev`) are replaced by this step's; `out` takes, for
+    /// every pair, the new χ and the χ and σ_eq of the last step (only the
+    /// bonds' mean anything: the other pairs keep their rings).
+    incubation_clocked => incubation_impl(
+        rows: &mut WindowRows,
+        inp: &IncubationIn,
+        prev: (&mut [f32], &mut [f32]),
+        out: (&mut [f64], &mut [f64], &mut [f64]),
+    )
+}
+
+#[inline(always)]
+fn incubation_impl(
+    rows: &mut WindowRows,
+    inp: &IncubationIn,
+    (chis, eqs): (&mut [f32], &mut [f32]),
+    (chi, c0, e0): (&mut [f64], &mut [f64], &mut [f64]),
+) {
+    let len = inp.seq.len();
+    assert!(len <= CHUNK);
+    let (state, seq, sc) = (&inp.state[..len], &inp.seq[..len], &inp.sc[..len]);
+    let (chis, eqs) = (&mut chis[..len], &mut eqs[..len]);
+    let (chi, c0, e0) = (&mut chi[..len], &mut c0[..len], &mut e0[..len]);
+    let c = inp.clock;
+    for l in 0..len {
+        (c0[l], e0[l]) = (chis[l] as f64, eqs[l] as f64);
+    }
+    // The trapezoid of the integrand over the step, as in `advance`.
+    let g = |l: usize| 0.5 * (e0[l].max(0.0) + seq[l].max(0.0)) / sc[l];
+    let bond = |l: usize| state[l] == PairState::Bonded;
+    if c.t + c.dt <= c.boundary {
+        for (l, p) in rows[SLOTS][..len].iter_mut().enumerate() {
+            let new = *p + (g(l) * c.dt) as f32;
+            *p = if bond(l) { new } else { *p };
+        }
+    } else if c.single {
+        let [slot, partial] = rows
+            .get_disjoint_mut([c.k, SLOTS])
+            .expect("a slot is not the partial row");
+        for l in 0..len {
+            let g = g(l);
+            let (first, rest) = (g * (c.boundary - c.t), g * (c.t + c.dt - c.boundary));
+            let b = bond(l);
+            slot[l] = if b {
+                partial[l] + first as f32
+            } else {
+                slot[l]
+            };
+            partial[l] = if b { rest as f32 } else { partial[l] };
+        }
+    } else {
+        // A step over more than one boundary (rare): ring by ring.
+        for l in (0..len).filter(|&l| bond(l)) {
+            let mut w = ring(std::slice::from_ref(rows), l);
+            w.add(g(l), c.t, c.dt, c.slot);
+            set_ring(std::slice::from_mut(rows), l, w);
+        }
+    }
+    // χ: the partial slot, the full ones behind the current, newest first,
+    // and the part of the oldest still inside (`Window::ring_sum`).
+    let back: [&[f32; CHUNK]; SLOTS - 1] =
+        std::array::from_fn(|m| &rows[(c.cur + SLOTS - 1 - m) % SLOTS]);
+    let (oldest, partial) = (&rows[c.cur], &rows[SLOTS]);
+    let inside = 1.0 - c.phase;
+    for l in 0..len {
+        let mut sum = partial[l] as f64;
+        for row in &back {
+            sum += row[l] as f64;
+        }
+        let x = (sum + inside * oldest[l] as f64) / inp.t_inc;
+        chi[l] = x;
+        let b = bond(l);
+        chis[l] = if b { x as f32 } else { chis[l] };
+        eqs[l] = if b { seq[l] as f32 } else { eqs[l] };
+    }
+}
+
 kernel! {
     /// The Drucker–Prager equivalent stress (F24) and the mean stress of the
     /// pair tensor (F25) of every pair of a chunk, with `psi` = σ_c/σ_t of
@@ -1049,5 +1150,82 @@ mod tests {
             assert!(plain[l] != 0.0, "pair {l}: a zero stress proves nothing");
             assert_eq!(addends[l].to_bits(), want.to_bits(), "pair {l}");
         }
+    }
+
+    /// The incubation kernel gives each bond the bits of its ring's
+    /// `add_clocked` and `chi_clocked`, in every version, for steps within
+    /// a slot, across one boundary and across several, ending in every slot;
+    /// the other pairs keep their rings, χ and σ_eq.
+    #[test]
+    fn the_incubation_kernel_gives_the_bits_of_the_clocked_window() {
+        use crate::kinetics::incubation::{Window, Windows};
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let len = CHUNK - 3;
+        let t_inc = 10e-6;
+        let slot = t_inc / SLOTS as f64;
+        let state: Vec<PairState> = (0..len)
+            .map(|l| [PairState::Bonded, PairState::Contact, PairState::Breaking][l % 5 % 3])
+            .collect();
+        let sc: Vec<f64> = (0..len).map(|_| rng.gen_range(5e6..2e7)).collect();
+        let mut chis: Vec<f32> = (0..len).map(|_| rng.gen_range(0.0..0.5)).collect();
+        let mut eqs: Vec<f32> = (0..len).map(|_| rng.gen_range(-1e6..2e7)).collect();
+        let mut ws = Windows::zeroed(len);
+        let mut plain: Vec<Window> = (0..len)
+            .map(|_| Window {
+                slots: std::array::from_fn(|_| rng.gen_range(0.0..1e-7)),
+                partial: rng.gen_range(0.0..1e-7),
+            })
+            .collect();
+        for (l, w) in plain.iter().enumerate() {
+            ws.set(l, *w);
+        }
+        let (mut t, mut ends, mut crossings) = (0.0, [0usize; SLOTS], [0usize; 3]);
+        for step in 0..120 {
+            let dt = slot * [0.13, 0.31, 0.9, 0.07, 2.7][step % 5];
+            let clock = StepClock::new(t, dt, t_inc);
+            let seq: Vec<f64> = (0..len).map(|_| rng.gen_range(-5e6..3e7)).collect();
+            let (before_chi, before_eq) = (chis.clone(), eqs.clone());
+            let inp = IncubationIn {
+                state: &state,
+                seq: &seq,
+                sc: &sc,
+                clock: &clock,
+                t_inc,
+            };
+            let (mut chi, mut c0, mut e0) = ([0.0; CHUNK], [0.0; CHUNK], [0.0; CHUNK]);
+            let start = ws.clone();
+            for level in [Simd::Baseline, Simd::Avx2, Simd::Avx512] {
+                limit_simd(level);
+                let (mut w, mut c, mut e) = (start.clone(), before_chi.clone(), before_eq.clone());
+                let out = (&mut chi[..], &mut c0[..], &mut e0[..]);
+                incubation_clocked(&mut w.rows_mut()[0], &inp, (&mut c, &mut e), out);
+                if level == Simd::Baseline {
+                    (ws, chis, eqs) = (w, c, e);
+                } else {
+                    assert_eq!((&w, &c, &e), (&ws, &chis, &eqs), "step {step}, {level:?}");
+                }
+            }
+            limit_simd(Simd::Avx512);
+            for l in 0..len {
+                assert_eq!((c0[l], e0[l]), (before_chi[l] as f64, before_eq[l] as f64));
+                if state[l] != PairState::Bonded {
+                    assert_eq!(ws.get(l), plain[l], "step {step}, pair {l}");
+                    assert_eq!((chis[l], eqs[l]), (before_chi[l], before_eq[l]));
+                    continue;
+                }
+                let g = 0.5 * ((before_eq[l] as f64).max(0.0) + seq[l].max(0.0)) / sc[l];
+                plain[l].add_clocked(g, &clock);
+                let want = plain[l].chi_clocked(&clock, t_inc);
+                assert_eq!(ws.get(l), plain[l], "step {step}, pair {l}");
+                assert_eq!(chi[l].to_bits(), want.to_bits(), "step {step}, pair {l}");
+                assert_eq!((chis[l], eqs[l]), (want as f32, seq[l] as f32));
+            }
+            ends[clock.cur] += 1;
+            let boundaries = ((t + dt) / slot).floor() - (t / slot).floor();
+            crossings[(boundaries as usize).min(2)] += 1;
+            t += dt;
+        }
+        assert!(ends.iter().all(|&e| e > 0), "slots ended in: {ends:?}");
+        assert!(crossings.iter().all(|&c| c > 0), "crossings: {crossings:?}");
     }
 }

@@ -305,7 +305,7 @@ impl Simulation {
                 .max()
                 .unwrap_or(1);
             sim.pairs.window_levels = levels;
-            sim.pairs.window = vec![Default::default(); np * levels];
+            sim.pairs.window = crate::kinetics::incubation::Windows::zeroed(np * levels);
             sim.pairs.chi_prev = vec![0.0; np];
             sim.pairs.eq_prev = vec![0.0; np];
         }

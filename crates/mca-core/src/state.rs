@@ -164,7 +164,7 @@ pub struct Pairs {
     /// State of each pair.
     pub state: Vec<PairState>,
     /// Incubation windows (empty unless a material has an incubation time).
-    pub window: Vec<crate::kinetics::incubation::Window>,
+    pub window: crate::kinetics::incubation::Windows,
     /// χ at the last step (with `window`).
     pub chi_prev: Vec<f32>,
     /// σ_eq at the last step (with `window`) [Pa].
@@ -217,11 +217,7 @@ impl Pairs {
         filter(&mut self.state, keep);
         if !self.window.is_empty() {
             let levels = self.window_levels.max(1);
-            let mut k = 0;
-            self.window.retain(|_| {
-                k += 1;
-                keep[(k - 1) / levels]
-            });
+            self.window.retain(|r| keep[r / levels]);
             filter(&mut self.chi_prev, keep);
             filter(&mut self.eq_prev, keep);
         }

@@ -27,7 +27,7 @@
 //! incidence list, so results are bit-identical for any number of threads.
 
 use crate::kernels::{self, CHUNK};
-use crate::kinetics::incubation::{self, Window};
+use crate::kinetics::incubation::{self, Window, WindowRows};
 use crate::law::elastic::SideParams;
 use crate::material::{ElasticConstants, Material};
 use crate::math::Sym;
@@ -1952,8 +1952,17 @@ impl Simulation {
                 .as_ref()
                 .or(frac[e.material[pj[k] as usize] as usize].as_ref())
         };
+        // A single material with a constant incubation time: its chunks
+        // incubate in one vectorized pass (`kernels::incubation_clocked`).
+        let clocked = match &frac[..] {
+            [Some(f)] if levels == 1 => f
+                .law
+                .zip(f.clock.as_ref())
+                .map(|(law, clock)| (f, law, clock)),
+            _ => None,
+        };
         let chunk = |c: usize,
-                     mut win: Option<(&mut [Window], &mut [f32], &mut [f32])>|
+                     mut win: Option<(&mut [WindowRows], &mut [f32], &mut [f32])>|
          -> Vec<(usize, f64, f64, f64)> {
             let k0 = c * CHUNK;
             let len = CHUNK.min(state.len() - k0);
@@ -1994,6 +2003,39 @@ impl Simulation {
                 (&mut seq[..len], &mut mean[..len]),
             );
             let mut found = Vec::new();
+            // The rings of a pair under a stress-dependent law.
+            let mut rings_of: Vec<Window> = Vec::new();
+            if let (Some((w, chis, eqs)), Some((f, law, clock))) = (win.as_mut(), clocked) {
+                let mut sc = [f.sc; CHUNK];
+                if !strength.is_empty() {
+                    for (s, k) in sc[..len].iter_mut().zip(&strength[k0..k0 + len]) {
+                        *s = f.sc * k;
+                    }
+                }
+                let (mut chi, mut c0, mut e0) = ([0.0; CHUNK], [0.0; CHUNK], [0.0; CHUNK]);
+                let inp = kernels::IncubationIn {
+                    state: &state[k0..k0 + len],
+                    seq: &seq[..len],
+                    sc: &sc[..len],
+                    clock,
+                    t_inc: law.max_time(),
+                };
+                kernels::incubation_clocked(
+                    &mut w[0],
+                    &inp,
+                    (chis, eqs),
+                    (&mut chi, &mut c0, &mut e0),
+                );
+                for &l in &bonds[..m] {
+                    let l = l as usize;
+                    let (chi, c0, e0, seq) = (chi[l], c0[l], e0[l], seq[l]);
+                    if chi >= 1.0 {
+                        let f = ((1.0 - c0) / (chi - c0)).clamp(0.0, 1.0);
+                        found.push((k0 + l, e0 + f * (seq - e0), mean[l], t + f * dt));
+                    }
+                }
+                return found;
+            }
             for &l in &bonds[..m] {
                 let l = l as usize;
                 let k = k0 + l;
@@ -2011,19 +2053,23 @@ impl Simulation {
                         let chi = match &f.clock {
                             Some(clock) => {
                                 let g = 0.5 * (e0.max(0.0) + seq.max(0.0)) / sc;
-                                let w = &mut w[l * levels];
-                                w.add_clocked(g, clock);
-                                w.chi_clocked(clock, law.max_time())
+                                let mut ring = incubation::ring(w, l * levels);
+                                ring.add_clocked(g, clock);
+                                incubation::set_ring(w, l * levels, ring);
+                                ring.chi_clocked(clock, law.max_time())
                             }
-                            None => incubation::advance(
-                                law,
-                                &mut w[l * levels..(l + 1) * levels],
-                                e0,
-                                seq,
-                                sc,
-                                t,
-                                dt,
-                            ),
+                            None => {
+                                // The pair's rings, one per level.
+                                let rings = l * levels..(l + 1) * levels;
+                                rings_of.clear();
+                                rings_of.extend(rings.clone().map(|r| incubation::ring(w, r)));
+                                let chi =
+                                    incubation::advance(law, &mut rings_of, e0, seq, sc, t, dt);
+                                for (r, ring) in rings.zip(&rings_of) {
+                                    incubation::set_ring(w, r, *ring);
+                                }
+                                chi
+                            }
                         };
                         let c0 = chis[l] as f64;
                         chis[l] = chi as f32;
@@ -2044,7 +2090,7 @@ impl Simulation {
         };
         let parts: Vec<Vec<_>> = if kinetic {
             (
-                p.window.par_chunks_mut(levels * CHUNK),
+                p.window.rows_mut().par_chunks_mut(levels),
                 p.chi_prev.par_chunks_mut(CHUNK),
                 p.eq_prev.par_chunks_mut(CHUNK),
             )

@@ -274,7 +274,7 @@ fn plane_strain_incubation_matches_the_closed_form() {
             breaking_time: TimeLaw::Constant(0.0),
         });
         let n = s.pairs.len();
-        s.pairs.window = vec![Default::default(); n];
+        s.pairs.window = mca_core::kinetics::incubation::Windows::zeroed(n);
         s.pairs.chi_prev = vec![0.0; n];
         s.pairs.eq_prev = vec![0.0; n];
         s.refresh();

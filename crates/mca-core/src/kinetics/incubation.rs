@@ -17,6 +17,7 @@
 //! the previous χ and σ_eq for the crossing interpolation: 44 bytes.
 
 use super::TimeLaw;
+use crate::kernels::CHUNK;
 
 /// Slots of the ring.
 pub const SLOTS: usize = 8;
@@ -106,19 +107,19 @@ impl Window {
 /// [`Window::add`] and [`Window::chi`]).
 #[derive(Clone, Copy, Debug)]
 pub struct StepClock {
-    t: f64,
-    dt: f64,
-    slot: f64,
+    pub(crate) t: f64,
+    pub(crate) dt: f64,
+    pub(crate) slot: f64,
     /// End of the slot that holds `t`.
-    boundary: f64,
+    pub(crate) boundary: f64,
     /// Ring index of that slot.
-    k: usize,
+    pub(crate) k: usize,
     /// Whether the step crosses at most one slot boundary.
-    single: bool,
+    pub(crate) single: bool,
     /// Ring index of the slot that holds `t + dt`.
-    cur: usize,
+    pub(crate) cur: usize,
     /// Phase of `t + dt` in its slot.
-    phase: f64,
+    pub(crate) phase: f64,
 }
 
 impl StepClock {
@@ -180,6 +181,129 @@ impl Window {
             sum += self.slots[(cur + SLOTS - m) % SLOTS] as f64;
         }
         sum + frac * self.slots[(cur + SLOTS - full - 1) % SLOTS] as f64
+    }
+}
+
+/// Rows of a ring in [`Windows`]: its slots, then its partial sum.
+pub const ROWS: usize = SLOTS + 1;
+
+/// The rings of [`CHUNK`] consecutive pairs (or rings) in rows: row `m <
+/// SLOTS` holds slot m of each, row [`SLOTS`] the partial sums.
+pub type WindowRows = [[f32; CHUNK]; ROWS];
+
+/// The incubation rings of all pairs, in the order of [`Window`]s a pair
+/// after another (each pair's rings together), stored by chunk of
+/// [`CHUNK`] rings in rows ([`WindowRows`]), so that a loop over the pairs
+/// of a chunk reads and writes each slot as a contiguous row and
+/// vectorizes. It serializes as the list of its rings (a `Vec<Window>`'s
+/// form), so checkpoints do not depend on the layout.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Windows {
+    len: usize,
+    rows: Vec<WindowRows>,
+}
+
+impl Windows {
+    /// `len` empty rings.
+    pub fn zeroed(len: usize) -> Windows {
+        Windows {
+            len,
+            rows: vec![[[0.0; CHUNK]; ROWS]; len.div_ceil(CHUNK)],
+        }
+    }
+
+    /// Number of rings.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Ring `r`.
+    pub fn get(&self, r: usize) -> Window {
+        assert!(r < self.len, "ring {r} of {}", self.len);
+        ring(&self.rows, r)
+    }
+
+    /// Set ring `r`.
+    pub fn set(&mut self, r: usize, w: Window) {
+        assert!(r < self.len, "ring {r} of {}", self.len);
+        set_ring(&mut self.rows, r, w)
+    }
+
+    /// Append a ring.
+    pub fn push(&mut self, w: Window) {
+        if self.len == self.rows.len() * CHUNK {
+            self.rows.push([[0.0; CHUNK]; ROWS]);
+        }
+        self.len += 1;
+        self.set(self.len - 1, w);
+    }
+
+    /// The rings in order.
+    pub fn iter(&self) -> impl Iterator<Item = Window> + '_ {
+        (0..self.len).map(|r| ring(&self.rows, r))
+    }
+
+    /// Keep only the rings `r` for which `keep(r)` is true, in order.
+    pub fn retain(&mut self, mut keep: impl FnMut(usize) -> bool) {
+        let kept: Vec<Window> = self
+            .iter()
+            .enumerate()
+            .filter(|&(r, _)| keep(r))
+            .map(|(_, w)| w)
+            .collect();
+        *self = kept.into_iter().collect();
+    }
+
+    /// The chunks of rows, to be split among parallel tasks (chunk c holds
+    /// the rings from c × [`CHUNK`] on).
+    pub fn rows_mut(&mut self) -> &mut [WindowRows] {
+        &mut self.rows
+    }
+}
+
+/// Ring `r` of chunks of rows (counted from the first chunk's first ring).
+#[inline]
+pub fn ring(rows: &[WindowRows], r: usize) -> Window {
+    let (c, l) = (&rows[r / CHUNK], r % CHUNK);
+    Window {
+        slots: std::array::from_fn(|m| c[m][l]),
+        partial: c[SLOTS][l],
+    }
+}
+
+/// Set ring `r` of chunks of rows.
+#[inline]
+pub fn set_ring(rows: &mut [WindowRows], r: usize, w: Window) {
+    let (c, l) = (&mut rows[r / CHUNK], r % CHUNK);
+    for (row, v) in c.iter_mut().zip(w.slots.iter().chain([&w.partial])) {
+        row[l] = *v;
+    }
+}
+
+impl FromIterator<Window> for Windows {
+    fn from_iter<I: IntoIterator<Item = Window>>(iter: I) -> Windows {
+        let mut ws = Windows::default();
+        for w in iter {
+            ws.push(w);
+        }
+        ws
+    }
+}
+
+impl serde::Serialize for Windows {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_seq(self.iter())
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for Windows {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Windows, D::Error> {
+        Ok(Vec::<Window>::deserialize(d)?.into_iter().collect())
     }
 }
 
@@ -291,6 +415,41 @@ mod tests {
         }
         assert!(ends.iter().all(|&e| e > 0), "slots ended in: {ends:?}");
         assert!(crossings.iter().all(|&c| c > 0), "crossings: {crossings:?}");
+    }
+
+    /// The rings stored by chunk in rows come back as they were put in,
+    /// across chunk boundaries, after a push, and after keeping some; they
+    /// serialize with the bytes of the list of rings.
+    #[test]
+    fn windows_keep_their_rings_in_order_and_serialize_as_a_list() {
+        let ring = |r: usize| Window {
+            slots: std::array::from_fn(|m| (r * 10 + m) as f32),
+            partial: -(r as f32),
+        };
+        let n = 2 * CHUNK + 7;
+        let mut ws = Windows::zeroed(n);
+        assert_eq!((ws.len(), ws.get(n - 1)), (n, Window::default()));
+        for r in 0..n {
+            ws.set(r, ring(r));
+        }
+        ws.push(ring(n));
+        let list: Vec<Window> = (0..=n).map(ring).collect();
+        assert_eq!(ws.iter().collect::<Vec<_>>(), list);
+        assert_eq!(
+            bincode::serialize(&ws).unwrap(),
+            bincode::serialize(&list).unwrap()
+        );
+        let back: Windows = bincode::deserialize(&bincode::serialize(&list).unwrap()).unwrap();
+        assert_eq!(back, ws);
+        ws.retain(|r| r % 3 != 1);
+        let kept: Vec<Window> = list
+            .into_iter()
+            .enumerate()
+            .filter(|(r, _)| r % 3 != 1)
+            .map(|(_, w)| w)
+            .collect();
+        assert_eq!(ws.iter().collect::<Vec<_>>(), kept);
+        assert_eq!(ws.len(), kept.len());
     }
 
     /// Feed a linear ramp and find the crossing; compare with the closed form.
