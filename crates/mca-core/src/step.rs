@@ -1952,6 +1952,13 @@ impl Simulation {
                 .as_ref()
                 .or(frac[e.material[pj[k] as usize] as usize].as_ref())
         };
+        // The nucleation of pair k, whose χ crossed 1 in the step (χ and
+        // σ_eq now and at the last step): σ_eq and the time interpolated to
+        // χ = 1.
+        let nucleation = |k: usize, (chi, c0): (f64, f64), (seq, e0): (f64, f64), mean: f64| {
+            let f = ((1.0 - c0) / (chi - c0)).clamp(0.0, 1.0);
+            (k, e0 + f * (seq - e0), mean, t + f * dt)
+        };
         // A single material with a constant incubation time: its chunks
         // incubate in one vectorized pass (`kernels::incubation_clocked`).
         let clocked = match &frac[..] {
@@ -2028,10 +2035,13 @@ impl Simulation {
                 );
                 for &l in &bonds[..m] {
                     let l = l as usize;
-                    let (chi, c0, e0, seq) = (chi[l], c0[l], e0[l], seq[l]);
-                    if chi >= 1.0 {
-                        let f = ((1.0 - c0) / (chi - c0)).clamp(0.0, 1.0);
-                        found.push((k0 + l, e0 + f * (seq - e0), mean[l], t + f * dt));
+                    if chi[l] >= 1.0 {
+                        found.push(nucleation(
+                            k0 + l,
+                            (chi[l], c0[l]),
+                            (seq[l], e0[l]),
+                            mean[l],
+                        ));
                     }
                 }
                 return found;
@@ -2075,8 +2085,7 @@ impl Simulation {
                         chis[l] = chi as f32;
                         eqs[l] = seq as f32;
                         if chi >= 1.0 {
-                            let f = ((1.0 - c0) / (chi - c0)).clamp(0.0, 1.0);
-                            found.push((k, e0 + f * (seq - e0), mean[l], t + f * dt));
+                            found.push(nucleation(k, (chi, c0), (seq, e0), mean[l]));
                         }
                     }
                     _ => {
