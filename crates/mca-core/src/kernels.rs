@@ -1158,11 +1158,10 @@ mod tests {
     /// the other pairs keep their rings, χ and σ_eq.
     #[test]
     fn the_incubation_kernel_gives_the_bits_of_the_clocked_window() {
-        use crate::kinetics::incubation::{Window, Windows};
+        use crate::kinetics::incubation::{test_steps, Window, Windows};
         let mut rng = ChaCha8Rng::seed_from_u64(21);
         let len = CHUNK - 3;
         let t_inc = 10e-6;
-        let slot = t_inc / SLOTS as f64;
         let state: Vec<PairState> = (0..len)
             .map(|l| [PairState::Bonded, PairState::Contact, PairState::Breaking][l % 5 % 3])
             .collect();
@@ -1179,10 +1178,7 @@ mod tests {
         for (l, w) in plain.iter().enumerate() {
             ws.set(l, *w);
         }
-        let (mut t, mut ends, mut crossings) = (0.0, [0usize; SLOTS], [0usize; 3]);
-        for step in 0..120 {
-            let dt = slot * [0.13, 0.31, 0.9, 0.07, 2.7][step % 5];
-            let clock = StepClock::new(t, dt, t_inc);
+        for (step, (_, _, clock)) in test_steps(t_inc, 120).into_iter().enumerate() {
             let seq: Vec<f64> = (0..len).map(|_| rng.gen_range(-5e6..3e7)).collect();
             let (before_chi, before_eq) = (chis.clone(), eqs.clone());
             let inp = IncubationIn {
@@ -1220,12 +1216,6 @@ mod tests {
                 assert_eq!(chi[l].to_bits(), want.to_bits(), "step {step}, pair {l}");
                 assert_eq!((chis[l], eqs[l]), (want as f32, seq[l] as f32));
             }
-            ends[clock.cur] += 1;
-            let boundaries = ((t + dt) / slot).floor() - (t / slot).floor();
-            crossings[(boundaries as usize).min(2)] += 1;
-            t += dt;
         }
-        assert!(ends.iter().all(|&e| e > 0), "slots ended in: {ends:?}");
-        assert!(crossings.iter().all(|&c| c > 0), "crossings: {crossings:?}");
     }
 }

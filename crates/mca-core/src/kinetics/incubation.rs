@@ -248,15 +248,27 @@ impl Windows {
         (0..self.len).map(|r| ring(&self.rows, r))
     }
 
-    /// Keep only the rings `r` for which `keep(r)` is true, in order.
+    /// Keep only the rings `r` for which `keep(r)` is true, in order (in
+    /// place; the lanes after the last ring are left at zero, as a push
+    /// finds them).
     pub fn retain(&mut self, mut keep: impl FnMut(usize) -> bool) {
-        let kept: Vec<Window> = self
-            .iter()
-            .enumerate()
-            .filter(|&(r, _)| keep(r))
-            .map(|(_, w)| w)
-            .collect();
-        *self = kept.into_iter().collect();
+        let mut kept = 0;
+        for r in 0..self.len {
+            if keep(r) {
+                if kept != r {
+                    let w = ring(&self.rows, r);
+                    set_ring(&mut self.rows, kept, w);
+                }
+                kept += 1;
+            }
+        }
+        self.len = kept;
+        self.rows.truncate(kept.div_ceil(CHUNK));
+        if let Some(last) = self.rows.last_mut() {
+            for row in last.iter_mut() {
+                row[(kept - 1) % CHUNK + 1..].fill(0.0);
+            }
+        }
     }
 
     /// The chunks of rows, to be split among parallel tasks (chunk c holds
@@ -303,7 +315,25 @@ impl serde::Serialize for Windows {
 
 impl<'de> serde::Deserialize<'de> for Windows {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Windows, D::Error> {
-        Ok(Vec::<Window>::deserialize(d)?.into_iter().collect())
+        /// Takes the rings one by one, with no list of them in between.
+        struct Rings;
+        impl<'de> serde::de::Visitor<'de> for Rings {
+            type Value = Windows;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a list of incubation rings")
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(
+                self,
+                mut seq: A,
+            ) -> Result<Windows, A::Error> {
+                let mut ws = Windows::default();
+                while let Some(w) = seq.next_element()? {
+                    ws.push(w);
+                }
+                Ok(ws)
+            }
+        }
+        d.deserialize_seq(Rings)
     }
 }
 
@@ -370,6 +400,29 @@ pub fn nucleation_stress(sigma_c: f64, rate: f64, t_inc: f64) -> f64 {
     }
 }
 
+/// `n` steps (t, Δt and their clock) for tests of a window of `t_inc`:
+/// a fraction of a slot long, or 0.9 to 2.7 slots, so that they stay
+/// within a slot, cross one boundary or several, and end in every slot of
+/// the ring (checked).
+#[cfg(test)]
+pub(crate) fn test_steps(t_inc: f64, n: usize) -> Vec<(f64, f64, StepClock)> {
+    let slot = t_inc / SLOTS as f64;
+    let (mut t, mut steps) = (0.0, Vec::with_capacity(n));
+    let (mut ends, mut crossings) = ([0usize; SLOTS], [0usize; 3]);
+    for k in 0..n {
+        let dt = slot * [0.13, 0.31, 0.9, 0.07, 2.7][k % 5];
+        let c = StepClock::new(t, dt, t_inc);
+        ends[c.cur] += 1;
+        let boundaries = ((t + dt) / slot).floor() - (t / slot).floor();
+        crossings[(boundaries as usize).min(2)] += 1;
+        steps.push((t, dt, c));
+        t += dt;
+    }
+    assert!(ends.iter().all(|&e| e > 0), "slots ended in: {ends:?}");
+    assert!(crossings.iter().all(|&c| c > 0), "crossings: {crossings:?}");
+    steps
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -395,26 +448,14 @@ mod tests {
         let t_inc = 10e-6;
         let slot = t_inc / SLOTS as f64;
         let (mut plain, mut clocked) = (Window::default(), Window::default());
-        let mut t = 0.0;
-        let mut ends = [0usize; SLOTS];
-        let mut crossings = [0usize; 3];
-        for k in 0..400 {
-            // A step a fraction of a slot long, or 0.9 to 2.7 slots.
-            let dt = slot * [0.13, 0.31, 0.9, 0.07, 2.7][k % 5];
+        for (k, (t, dt, c)) in test_steps(t_inc, 400).into_iter().enumerate() {
             let g = 0.5 + 0.37 * (k as f64 * 0.61).sin();
-            let c = StepClock::new(t, dt, t_inc);
             plain.add(g, t, dt, slot);
             clocked.add_clocked(g, &c);
             assert_eq!(plain, clocked, "step {k}");
             let (a, b) = (plain.chi(t + dt, t_inc), clocked.chi_clocked(&c, t_inc));
             assert_eq!(a.to_bits(), b.to_bits(), "step {k}");
-            ends[c.cur] += 1;
-            let boundaries = ((t + dt) / slot).floor() - (t / slot).floor();
-            crossings[(boundaries as usize).min(2)] += 1;
-            t += dt;
         }
-        assert!(ends.iter().all(|&e| e > 0), "slots ended in: {ends:?}");
-        assert!(crossings.iter().all(|&c| c > 0), "crossings: {crossings:?}");
     }
 
     /// The rings stored by chunk in rows come back as they were put in,
@@ -449,7 +490,12 @@ mod tests {
             .map(|(_, w)| w)
             .collect();
         assert_eq!(ws.iter().collect::<Vec<_>>(), kept);
-        assert_eq!(ws.len(), kept.len());
+        assert_eq!(ws, kept.iter().copied().collect::<Windows>());
+        // Down to one chunk, and to none.
+        ws.retain(|r| r < 3);
+        assert_eq!(ws, kept[..3].iter().copied().collect::<Windows>());
+        ws.retain(|_| false);
+        assert_eq!(ws, Windows::default());
     }
 
     /// Feed a linear ramp and find the crossing; compare with the closed form.
