@@ -687,13 +687,13 @@ kernel! {
     /// constant incubation time: each bond's ring (`rows`, one per pair)
     /// takes the step's trapezoid of max(σ_eq, 0)/σ_c and gives its χ,
     /// with the arithmetic of [`Window::add_clocked`] and
-    /// [`Window::chi_clocked`] (so their bits).
-    ///
-    /// [`Window::add_clocked`]: crate::kinetics::incubation::Window::add_clocked
-    /// [`Window::chi_clocked`]: crate::kinetics::incubation::Window::chi_clocked The bonds' χ and σ_eq of
+    /// [`Window::chi_clocked`] (so their bits). The bonds' χ and σ_eq of
     /// the last step (`prev`) are replaced by this step's; `out` takes, for
     /// every pair, the new χ and the χ and σ_eq of the last step (only the
     /// bonds' mean anything: the other pairs keep their rings).
+    ///
+    /// [`Window::add_clocked`]: crate::kinetics::incubation::Window::add_clocked
+    /// [`Window::chi_clocked`]: crate::kinetics::incubation::Window::chi_clocked
     incubation_clocked => incubation_impl(
         rows: &mut WindowRows,
         inp: &IncubationIn,

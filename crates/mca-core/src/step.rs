@@ -2010,8 +2010,6 @@ impl Simulation {
                 (&mut seq[..len], &mut mean[..len]),
             );
             let mut found = Vec::new();
-            // The rings of a pair under a stress-dependent law.
-            let mut rings_of: Vec<Window> = Vec::new();
             if let (Some((w, chis, eqs)), Some((f, law, clock))) = (win.as_mut(), clocked) {
                 let mut sc = [f.sc; CHUNK];
                 if !strength.is_empty() {
@@ -2046,6 +2044,8 @@ impl Simulation {
                 }
                 return found;
             }
+            // The rings of a pair under a stress-dependent law.
+            let mut rings_of: Vec<Window> = Vec::new();
             for &l in &bonds[..m] {
                 let l = l as usize;
                 let k = k0 + l;
