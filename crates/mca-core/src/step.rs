@@ -65,10 +65,6 @@ enum Gather<'a> {
     Only(&'a [usize]),
 }
 
-/// Below one yielding element in `FEW`, the plastic return visits only the
-/// pairs of the yielding elements.
-const FEW: usize = 16;
-
 /// Names of the timed stages, in order.
 pub const STAGE_NAMES: [&str; 11] = [
     "kick+drift",
@@ -145,10 +141,6 @@ pub struct Workspace {
     trial: Vec<f64>,
     /// Mean-stress increment per element.
     dm: Vec<f64>,
-    /// Per-pair energy dissipated by the plastic return [J] (zero between
-    /// returns; empty without plasticity). The other stages sum what they
-    /// book per chunk of pairs.
-    de: Vec<f64>,
 
     /// Per-element result of the plastic return: (M, σ'_mean, σ*_mean), or
     /// None if the element stayed elastic (empty without plasticity).
@@ -181,22 +173,19 @@ pub struct Workspace {
     /// (tests set 0 to gather by elements always, and other counts to sweep
     /// in that many ranges however much their windows overlap).
     sweep_parts: Option<usize>,
-    /// [`FEW`] unless set (tests set 0 and `usize::MAX` to take one way or
-    /// the other always).
-    few: Option<usize>,
     /// Per element: the lowest index among it and the other ends of its
-    /// pairs ([`lowest_neighbours`]; empty until a few-yielded plastic
-    /// return in more than one run needs it).
+    /// pairs ([`lowest_neighbours`]; empty until a plastic return in more
+    /// than one run needs it).
     lowest: Vec<u32>,
-    /// The runs the few-yielded plastic return splits the yielded elements
-    /// into: one per thread unless set (tests set other counts).
-    few_runs: Option<usize>,
-    /// What the few-yielded plastic return's runs leave ([`Later`]), kept
-    /// from step to step for their room.
+    /// The runs the plastic return splits the yielded elements into: one
+    /// per thread unless set (tests set other counts).
+    return_runs: Option<usize>,
+    /// What the plastic return's runs leave ([`Later`]), kept from step to
+    /// step for their room.
     later: Vec<Later>,
-    /// Whether the few-yielded plastic return's runs go one after another,
-    /// last first (tests: what one run takes from another then shows).
-    few_backwards: bool,
+    /// Whether the plastic return's runs go one after another, last first
+    /// (tests: what one run takes from another then shows).
+    return_backwards: bool,
 }
 
 impl Workspace {
@@ -213,11 +202,6 @@ impl Workspace {
         self.r = pairs.rvec.iter().map(|v| v.length()).collect();
         self.trial = vec![0.0; np];
         self.dm = vec![0.0; n];
-        self.de = if self.has_plasticity {
-            vec![0.0; np]
-        } else {
-            Vec::new()
-        };
         self.plastic = if self.has_plasticity {
             vec![None; n]
         } else {
@@ -397,7 +381,7 @@ fn lowest_neighbours(start: &[u32], inc: &[u32], pairs: &Pairs) -> Vec<u32> {
         .collect()
 }
 
-/// What a run of the few-yielded plastic return leaves to be made after
+/// What a run of the plastic return leaves to be made after
 /// all runs, each in the order of its visits: the force changes of the
 /// elements it does not own, the yielded elements it does not own to be
 /// gathered anew, and the energies its corrections removed (the first
@@ -410,7 +394,7 @@ struct Later {
     sum: f64,
 }
 
-/// How many yielded elements ahead the few-yielded plastic return asks for
+/// How many yielded elements ahead the plastic return asks for
 /// the pairs it will visit.
 const AHEAD: usize = 4;
 
@@ -436,7 +420,7 @@ fn prefetch_at<T>(ptr: *const T, len: usize, k: usize) {
 }
 
 /// A slice that several threads write at indices none of the others
-/// touches meanwhile (the few-yielded plastic return's runs, each working
+/// touches meanwhile (the plastic return's runs, each working
 /// on its own elements and pairs). It holds the slice's borrow while it
 /// lives.
 struct Scattered<'a, T> {
@@ -1606,75 +1590,16 @@ impl Simulation {
             return;
         }
         let n = self.elements.len();
-        // The element at the other end of incidence c.
         let (start, inc) = (&self.ws.inc_start[..], &self.ws.inc[..]);
-        let other = |c: u32| {
-            let q = (c >> 1) as usize;
-            if c & 1 == 1 {
-                self.pairs.i[q] as usize
-            } else {
-                self.pairs.j[q] as usize
-            }
-        };
         let plastic = &self.ws.plastic;
         // Pair k from yielded element y to element o is visited from y
         // unless o yielded too and comes first (each pair once).
         let visited_from = |y: usize, o: usize| plastic[o].is_none() || o > y;
-        let few_yielded = yielded.len().saturating_mul(self.ws.few.unwrap_or(FEW)) < n;
-        let runs = (self.ws.few_runs)
+        let runs = (self.ws.return_runs)
             .unwrap_or_else(rayon::current_num_threads)
             .clamp(1, yielded.len());
-        if few_yielded && runs > 1 && self.ws.lowest.len() != n {
+        if runs > 1 && self.ws.lowest.len() != n {
             self.ws.lowest = lowest_neighbours(start, inc, &self.pairs);
-        }
-        // The elements that did not yield keep their sides, so of their
-        // gather only the force and torque change, by what the corrections
-        // of their bonds' other sides add ([`force_change`], from the sides
-        // before the correction). Each such element takes its changes by
-        // the yielded element and then by the pair, with few yielded and
-        // with many (the same bits).
-        if !few_yielded {
-            let inp = gather_in(&self.ws, &self.pairs);
-            let state = &self.pairs.state[..];
-            let e = &mut self.elements;
-            (e.force.par_iter_mut(), e.torque.par_iter_mut())
-                .into_par_iter()
-                .with_min_len(MIN_LEN)
-                .enumerate()
-                .for_each(|(k, (f, m))| {
-                    if plastic[k].is_some() {
-                        return;
-                    }
-                    let list = &inc[start[k] as usize..start[k + 1] as usize];
-                    let (mut stack, mut heap) = ([(0u32, 0u32); 24], Vec::new());
-                    let bonds = if list.len() <= stack.len() {
-                        &mut stack[..]
-                    } else {
-                        heap.resize(list.len(), (0, 0));
-                        &mut heap[..]
-                    };
-                    let mut nb = 0;
-                    for &c in list {
-                        let o = other(c);
-                        if plastic[o].is_some() && state[(c >> 1) as usize] == PairState::Bonded {
-                            bonds[nb] = (o as u32, c);
-                            nb += 1;
-                        }
-                    }
-                    let bonds = &mut bonds[..nb];
-                    bonds.sort_unstable();
-                    for &(o, c) in bonds.iter() {
-                        let q = (c >> 1) as usize;
-                        let (s0, t0) = if c & 1 == 1 {
-                            (inp.sigma_i[q], inp.tau_i[q])
-                        } else {
-                            (inp.sigma_j[q], inp.tau_j[q])
-                        };
-                        let ret = plastic[o as usize].expect("a yielded element");
-                        let at = bond_geometry(inp.rvec, inp.r, inp.area, inp.w, c);
-                        add_force_change(f, m, force_change(ret, s0, t0, at), plane);
-                    }
-                });
         }
         let mut bond_means = std::mem::take(&mut self.ws.bond_means);
         let mut later = std::mem::take(&mut self.ws.later);
@@ -1701,203 +1626,170 @@ impl Simulation {
             material,
             bond_means: &bond_means,
         };
-        // The energy the corrections remove, summed in the order the few
-        // yielded path visits the pairs, whichever path runs.
         let mut removed_sum = 0.0;
-        if !few_yielded {
-            let de = &mut self.ws.de;
+        // Only the yielded elements' pairs are visited: each pair once,
+        // from its yielded element of lower index (so by the yielded element
+        // and then by the pair). Of the elements that did not yield only the
+        // force and torque change, by what the corrections of their bonds'
+        // other sides add ([`force_change`], from the sides before). After its visit all of
+        // a yielded element's pairs are final (those to a yielded one of
+        // lower index were corrected at its visit), so it is gathered
+        // anew then, while they are in the cache.
+        //
+        // The yielded elements are split into runs of consecutive ones,
+        // visited in parallel. A run owns the elements from its first
+        // yielded one on whose pairs all end there too: every yielded
+        // element with a pair to an owned one is the run's or a later
+        // run's. So a run visits all the pairs of a yielded element it
+        // owns, and is the first to reach an owned one that did not
+        // yield; it gathers anew the one, and adds the force changes of
+        // the other, at once, and no other run sees them meanwhile.
+        // What the runs leave (the elements they do not own: near the
+        // starts of later runs, or across a periodic boundary) is made
+        // after them, in the order of the runs and each run's in the
+        // order of its visits, as are the sums of the energies the
+        // corrections remove. That gives the bits of one visit after
+        // another, for any number of runs.
+        let (w, r) = (&self.ws.w[..], &self.ws.r[..]);
+        let lowest = &self.ws.lowest[..];
+        let m = yielded.len();
+        let first = |t: usize| m * t / runs;
+        let rvec = &p.rvec[..];
+        let (sigma_i, sigma_j) = (
+            Scattered::new(&mut p.sigma_i),
+            Scattered::new(&mut p.sigma_j),
+        );
+        let (tau_i, tau_j) = (Scattered::new(&mut p.tau_i), Scattered::new(&mut p.tau_j));
+        let (forces, torques) = (Scattered::new(force), Scattered::new(torque));
+        let (stresses, traces) = (Scattered::new(stress), Scattered::new(trace));
+        let inc_start = &self.ws.inc_start[..];
+        // Element y gathered anew from its pairs.
+        //
+        // SAFETY (for the callers): no other thread writes y, its pairs
+        // or their sides meanwhile.
+        let regather = |y: usize| unsafe {
+            let inp = kernels::GatherIn {
+                inc_start,
+                inc,
+                w,
+                area,
+                rvec,
+                r,
+                sigma_i: sigma_i.all(),
+                sigma_j: sigma_j.all(),
+                tau_i: tau_i.all(),
+                tau_j: tau_j.all(),
+                state,
+            };
+            let new = gathered(&inp, y, stresses.at(y), vol[y], plane.then_some(0.0));
             (
-                p.sigma_i.par_iter_mut(),
-                p.sigma_j.par_iter_mut(),
-                p.tau_i.par_iter_mut(),
-                p.tau_j.par_iter_mut(),
-                de.par_iter_mut(),
-            )
-                .into_par_iter()
-                .with_min_len(MIN_LEN)
-                .enumerate()
-                .for_each(|(k, (si, sj, taui, tauj, de))| {
-                    if let Some(removed) = corrections.apply(k, si, sj, taui, tauj) {
-                        *de = removed;
+                *stresses.at(y),
+                *forces.at(y),
+                *torques.at(y),
+                *traces.at(y),
+            ) = new;
+        };
+        let visit = |t: usize, later: &mut Later| {
+            let ys = &yielded[first(t)..first(t + 1)];
+            let lo = if t == 0 { 0 } else { ys[0] };
+            let own = |k: usize| lo == 0 || lowest[k] as usize >= lo;
+            later.changes.clear();
+            later.gathers.clear();
+            later.removed.clear();
+            later.sum = 0.0;
+            for (nth, &y) in ys.iter().enumerate() {
+                if let Some(&z) = ys.get(nth + AHEAD) {
+                    for &c in &inc[start[z] as usize..start[z + 1] as usize] {
+                        let k = (c >> 1) as usize;
+                        prefetch(pi, k);
+                        prefetch(pj, k);
+                        prefetch(state, k);
+                        sigma_i.prefetch(k);
+                        sigma_j.prefetch(k);
+                        tau_i.prefetch(k);
+                        tau_j.prefetch(k);
+                        prefetch(rvec, k);
+                        prefetch(r, k);
+                        prefetch(area, k);
+                        prefetch(w, c as usize);
+                        prefetch(qi, k);
+                        prefetch(qj, k);
                     }
-                });
-            for &y in &yielded {
+                }
+                if let Some(&z) = ys.get(nth + 2 * AHEAD) {
+                    prefetch(inc, start[z] as usize);
+                }
                 for &c in &inc[start[y] as usize..start[y + 1] as usize] {
                     let k = (c >> 1) as usize;
-                    let o = if c & 1 == 1 { pi[k] } else { pj[k] } as usize;
-                    if !visited_from(y, o) || state[k] != PairState::Bonded {
+                    let (i, j) = (pi[k] as usize, pj[k] as usize);
+                    let o = if c & 1 == 1 { i } else { j };
+                    if !visited_from(y, o) {
                         continue;
                     }
-                    removed_sum += de[k];
-                    de[k] = 0.0;
-                }
-            }
-        } else {
-            // With few yielding elements only their pairs are visited: each
-            // pair once, from its yielded element of lower index (so by the
-            // yielded element and then by the pair). After its visit all of
-            // a yielded element's pairs are final (those to a yielded one of
-            // lower index were corrected at its visit), so it is gathered
-            // anew then, while they are in the cache.
-            //
-            // The yielded elements are split into runs of consecutive ones,
-            // visited in parallel. A run owns the elements from its first
-            // yielded one on whose pairs all end there too: every yielded
-            // element with a pair to an owned one is the run's or a later
-            // run's. So a run visits all the pairs of a yielded element it
-            // owns, and is the first to reach an owned one that did not
-            // yield; it gathers anew the one, and adds the force changes of
-            // the other, at once, and no other run sees them meanwhile.
-            // What the runs leave (the elements they do not own: near the
-            // starts of later runs, or across a periodic boundary) is made
-            // after them, in the order of the runs and each run's in the
-            // order of its visits, as are the sums of the energies the
-            // corrections remove. That gives the bits of one visit after
-            // another, for any number of runs.
-            let (w, r) = (&self.ws.w[..], &self.ws.r[..]);
-            let lowest = &self.ws.lowest[..];
-            let m = yielded.len();
-            let first = |t: usize| m * t / runs;
-            let rvec = &p.rvec[..];
-            let (sigma_i, sigma_j) = (
-                Scattered::new(&mut p.sigma_i),
-                Scattered::new(&mut p.sigma_j),
-            );
-            let (tau_i, tau_j) = (Scattered::new(&mut p.tau_i), Scattered::new(&mut p.tau_j));
-            let (forces, torques) = (Scattered::new(force), Scattered::new(torque));
-            let (stresses, traces) = (Scattered::new(stress), Scattered::new(trace));
-            let inc_start = &self.ws.inc_start[..];
-            // Element y gathered anew from its pairs.
-            //
-            // SAFETY (for the callers): no other thread writes y, its pairs
-            // or their sides meanwhile.
-            let regather = |y: usize| unsafe {
-                let inp = kernels::GatherIn {
-                    inc_start,
-                    inc,
-                    w,
-                    area,
-                    rvec,
-                    r,
-                    sigma_i: sigma_i.all(),
-                    sigma_j: sigma_j.all(),
-                    tau_i: tau_i.all(),
-                    tau_j: tau_j.all(),
-                    state,
-                };
-                let new = gathered(&inp, y, stresses.at(y), vol[y], plane.then_some(0.0));
-                (
-                    *stresses.at(y),
-                    *forces.at(y),
-                    *torques.at(y),
-                    *traces.at(y),
-                ) = new;
-            };
-            let visit = |t: usize, later: &mut Later| {
-                let ys = &yielded[first(t)..first(t + 1)];
-                let lo = if t == 0 { 0 } else { ys[0] };
-                let own = |k: usize| lo == 0 || lowest[k] as usize >= lo;
-                later.changes.clear();
-                later.gathers.clear();
-                later.removed.clear();
-                later.sum = 0.0;
-                for (nth, &y) in ys.iter().enumerate() {
-                    if let Some(&z) = ys.get(nth + AHEAD) {
-                        for &c in &inc[start[z] as usize..start[z + 1] as usize] {
-                            let k = (c >> 1) as usize;
-                            prefetch(pi, k);
-                            prefetch(pj, k);
-                            prefetch(state, k);
-                            sigma_i.prefetch(k);
-                            sigma_j.prefetch(k);
-                            tau_i.prefetch(k);
-                            tau_j.prefetch(k);
-                            prefetch(rvec, k);
-                            prefetch(r, k);
-                            prefetch(area, k);
-                            prefetch(w, c as usize);
-                            prefetch(qi, k);
-                            prefetch(qj, k);
-                        }
-                    }
-                    if let Some(&z) = ys.get(nth + 2 * AHEAD) {
-                        prefetch(inc, start[z] as usize);
-                    }
-                    for &c in &inc[start[y] as usize..start[y + 1] as usize] {
-                        let k = (c >> 1) as usize;
-                        let (i, j) = (pi[k] as usize, pj[k] as usize);
-                        let o = if c & 1 == 1 { i } else { j };
-                        if !visited_from(y, o) {
-                            continue;
-                        }
-                        // SAFETY: pair k is visited once, from y, by
-                        // this run; another run gathers anew at once
-                        // only elements all of whose pairs it visits.
-                        let (si, sj, taui, tauj) =
-                            unsafe { (sigma_i.at(k), sigma_j.at(k), tau_i.at(k), tau_j.at(k)) };
-                        // A bond with one yielded end: the change of the
-                        // other end's force, from the sides before.
-                        let one_yielded = match (plastic[i], plastic[j]) {
-                            (Some(ret), None) => Some((j, ret, 2 * k as u32 + 1, *si, *taui)),
-                            (None, Some(ret)) => Some((i, ret, 2 * k as u32, *sj, *tauj)),
-                            _ => None,
-                        };
-                        if let Some((to, ret, c, s0, t0)) = one_yielded {
-                            if state[k] == PairState::Bonded {
-                                let at = bond_geometry(rvec, r, area, w, c);
-                                let change = force_change(ret, s0, t0, at);
-                                if own(to) {
-                                    // SAFETY: `to` is owned: later runs
-                                    // leave its changes to after the runs.
-                                    let (f, mt) = unsafe { (forces.at(to), torques.at(to)) };
-                                    add_force_change(f, mt, change, plane);
-                                } else {
-                                    later.changes.push((to, change));
-                                }
-                            }
-                        }
-                        if let Some(removed) = corrections.apply(k, si, sj, taui, tauj) {
-                            if t == 0 {
-                                later.sum += removed;
+                    // SAFETY: pair k is visited once, from y, by
+                    // this run; another run gathers anew at once
+                    // only elements all of whose pairs it visits.
+                    let (si, sj, taui, tauj) =
+                        unsafe { (sigma_i.at(k), sigma_j.at(k), tau_i.at(k), tau_j.at(k)) };
+                    // A bond with one yielded end: the change of the
+                    // other end's force, from the sides before.
+                    let one_yielded = match (plastic[i], plastic[j]) {
+                        (Some(ret), None) => Some((j, ret, 2 * k as u32 + 1, *si, *taui)),
+                        (None, Some(ret)) => Some((i, ret, 2 * k as u32, *sj, *tauj)),
+                        _ => None,
+                    };
+                    if let Some((to, ret, c, s0, t0)) = one_yielded {
+                        if state[k] == PairState::Bonded {
+                            let at = bond_geometry(rvec, r, area, w, c);
+                            let change = force_change(ret, s0, t0, at);
+                            if own(to) {
+                                // SAFETY: `to` is owned: later runs
+                                // leave its changes to after the runs.
+                                let (f, mt) = unsafe { (forces.at(to), torques.at(to)) };
+                                add_force_change(f, mt, change, plane);
                             } else {
-                                later.removed.push(removed);
+                                later.changes.push((to, change));
                             }
                         }
                     }
-                    if own(y) {
-                        // SAFETY: y is owned: this run has visited all
-                        // its pairs, and no other run reaches y or them.
-                        regather(y);
-                    } else {
-                        later.gathers.push(y);
+                    if let Some(removed) = corrections.apply(k, si, sj, taui, tauj) {
+                        if t == 0 {
+                            later.sum += removed;
+                        } else {
+                            later.removed.push(removed);
+                        }
                     }
                 }
-            };
-            later.resize_with(runs, Later::default);
-            if self.ws.few_backwards {
-                (later.iter_mut().enumerate().rev()).for_each(|(t, l)| visit(t, l));
-            } else {
-                (later.par_iter_mut().enumerate()).for_each(|(t, l)| visit(t, l));
-            }
-            for run in &later[..runs] {
-                removed_sum += run.sum;
-                removed_sum = run.removed.iter().fold(removed_sum, |sum, &x| sum + x);
-                for &(to, change) in &run.changes {
-                    // SAFETY: the runs are done.
-                    let (f, mt) = unsafe { (forces.at(to), torques.at(to)) };
-                    add_force_change(f, mt, change, plane);
-                }
-                for &y in &run.gathers {
-                    // SAFETY: the runs are done.
+                if own(y) {
+                    // SAFETY: y is owned: this run has visited all
+                    // its pairs, and no other run reaches y or them.
                     regather(y);
+                } else {
+                    later.gathers.push(y);
                 }
+            }
+        };
+        later.resize_with(runs, Later::default);
+        if self.ws.return_backwards {
+            (later.iter_mut().enumerate().rev()).for_each(|(t, l)| visit(t, l));
+        } else {
+            (later.par_iter_mut().enumerate()).for_each(|(t, l)| visit(t, l));
+        }
+        for run in &later[..runs] {
+            removed_sum += run.sum;
+            removed_sum = run.removed.iter().fold(removed_sum, |sum, &x| sum + x);
+            for &(to, change) in &run.changes {
+                // SAFETY: the runs are done.
+                let (f, mt) = unsafe { (forces.at(to), torques.at(to)) };
+                add_force_change(f, mt, change, plane);
+            }
+            for &y in &run.gathers {
+                // SAFETY: the runs are done.
+                regather(y);
             }
         }
         self.energy.plastic += removed_sum;
         (self.ws.bond_means, self.ws.later) = (bond_means, later);
-        if !few_yielded {
-            self.gather_stress_force(Gather::Only(&yielded));
-        }
     }
 
     /// Drucker–Prager fracture of bonded pairs (F24, F25) on the element
@@ -2369,9 +2261,9 @@ mod tests {
             drive(&mut s, |s| {
                 let step = s.steps;
                 let yielded = s.ws.plastic.iter().filter(|p| p.is_some()).count();
-                if yielded > 0 && yielded * FEW < n {
+                if yielded > 0 && yielded * 16 < n {
                     few += 1;
-                } else if yielded * FEW >= n {
+                } else if yielded * 16 >= n {
                     many += 1;
                 }
                 let e = &s.elements;
@@ -2539,26 +2431,19 @@ mod tests {
         assert_eq!(unique.len(), new.len(), "a pair is listed twice");
     }
 
-    /// A plastic return that visits only the yielded elements' pairs gives
-    /// the run that visiting every pair gives, in any number of runs, in a
-    /// box and across a periodic boundary (whose pairs leave their ends to
-    /// the work after the runs); run last first, any run that took what
-    /// another makes would change it.
+    /// The plastic return in any number of runs gives the bits of one run
+    /// after another, in a box and across a periodic boundary (whose pairs
+    /// leave their ends to the work after the runs); run last first, any
+    /// run that took what another makes would change it.
     #[test]
-    fn the_few_yielded_return_in_runs_gives_the_bits_of_the_many_yielded() {
+    fn the_plastic_return_in_runs_gives_the_bits_of_one_run() {
         for periodic in [[false; 3], [true, false, false]] {
-            let cases = [
-                (usize::MAX, 1, false),
-                (0, 1, false),
-                (0, 2, false),
-                (0, 5, true),
-                (0, 64, true),
-            ];
+            let cases = [(1, false), (2, false), (5, true), (64, true)];
             let runs: Vec<Vec<u64>> = (cases.into_iter())
-                .map(|(few, runs, backwards)| {
+                .map(|(runs, backwards)| {
                     let mut s = rock_in(periodic);
-                    (s.ws.few, s.ws.few_runs) = (Some(few), Some(runs));
-                    s.ws.few_backwards = backwards;
+                    s.ws.return_runs = Some(runs);
+                    s.ws.return_backwards = backwards;
                     drive(&mut s, |_| {});
                     let yielded = s.elements.plastic_strain.iter().filter(|&&e| e > 0.0);
                     assert!(yielded.count() > 64);
