@@ -381,11 +381,11 @@ fn lowest_neighbours(start: &[u32], inc: &[u32], pairs: &Pairs) -> Vec<u32> {
         .collect()
 }
 
-/// What a run of the plastic return leaves to be made after
-/// all runs, each in the order of its visits: the force changes of the
-/// elements it does not own, the yielded elements it does not own to be
-/// gathered anew, and the energies its corrections removed (the first
-/// run's summed as it goes, from 0, as they come first).
+/// What a run of the plastic return leaves to be made after all runs, each
+/// in the order of its visits: the force changes of the elements it does
+/// not own, the yielded elements it does not own to be gathered anew, and
+/// the energies its corrections removed (the first run's summed as it
+/// goes, from 0, as they come first).
 #[derive(Clone, Debug, Default)]
 struct Later {
     changes: Vec<(usize, (DVec3, DVec3))>,
@@ -394,8 +394,8 @@ struct Later {
     sum: f64,
 }
 
-/// How many yielded elements ahead the plastic return asks for
-/// the pairs it will visit.
+/// How many yielded elements ahead the plastic return asks for the pairs
+/// it will visit.
 const AHEAD: usize = 4;
 
 /// Ask the CPU to load `v[k]` into the cache (nothing if out of range or
@@ -420,9 +420,8 @@ fn prefetch_at<T>(ptr: *const T, len: usize, k: usize) {
 }
 
 /// A slice that several threads write at indices none of the others
-/// touches meanwhile (the plastic return's runs, each working
-/// on its own elements and pairs). It holds the slice's borrow while it
-/// lives.
+/// touches meanwhile (the plastic return's runs, each working on its own
+/// elements and pairs). It holds the slice's borrow while it lives.
 struct Scattered<'a, T> {
     ptr: *mut T,
     len: usize,
@@ -1631,10 +1630,10 @@ impl Simulation {
         // from its yielded element of lower index (so by the yielded element
         // and then by the pair). Of the elements that did not yield only the
         // force and torque change, by what the corrections of their bonds'
-        // other sides add ([`force_change`], from the sides before). After its visit all of
-        // a yielded element's pairs are final (those to a yielded one of
-        // lower index were corrected at its visit), so it is gathered
-        // anew then, while they are in the cache.
+        // other sides add ([`force_change`], from the sides before). After
+        // its visit all of a yielded element's pairs are final (those to a
+        // yielded one of lower index were corrected at its visit), so it is
+        // gathered anew then, while they are in the cache.
         //
         // The yielded elements are split into runs of consecutive ones,
         // visited in parallel. A run owns the elements from its first
