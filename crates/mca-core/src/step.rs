@@ -1893,13 +1893,40 @@ impl Simulation {
             }
             let mut seq = [0.0f64; CHUNK];
             let mut mean = [0.0f64; CHUNK];
-            kernels::pair_equivalent_stress(
-                &e.stress,
-                (&pi[k0..], &pj[k0..]),
-                (&qi[k0..], &qj[k0..]),
-                &psi,
-                (&mut seq[..len], &mut mean[..len]),
-            );
+            if 2 * m >= len {
+                kernels::pair_equivalent_stress(
+                    &e.stress,
+                    (&pi[k0..], &pj[k0..]),
+                    (&qi[k0..], &qj[k0..]),
+                    &psi,
+                    (&mut seq[..len], &mut mean[..len]),
+                );
+            } else {
+                // More than half of the chunk is not bonds (contacts and
+                // breaking pairs, which do not nucleate): only the bonds'
+                // stresses, gathered into lanes of their own and put back in
+                // their places (the others' are left at 0: only the bonds'
+                // are used).
+                let mut ends = [[0u32; CHUNK]; 2];
+                let mut q = [[0.0f64; CHUNK]; 3];
+                for (n, &l) in bonds[..m].iter().enumerate() {
+                    let (l, k) = (l as usize, k0 + l as usize);
+                    (ends[0][n], ends[1][n]) = (pi[k], pj[k]);
+                    (q[0][n], q[1][n], q[2][n]) = (qi[k], qj[k], psi[l]);
+                }
+                let (mut seq_b, mut mean_b) = ([0.0f64; CHUNK], [0.0f64; CHUNK]);
+                kernels::pair_equivalent_stress(
+                    &e.stress,
+                    (&ends[0], &ends[1]),
+                    (&q[0], &q[1]),
+                    &q[2],
+                    (&mut seq_b[..m], &mut mean_b[..m]),
+                );
+                for (n, &l) in bonds[..m].iter().enumerate() {
+                    seq[l as usize] = seq_b[n];
+                    mean[l as usize] = mean_b[n];
+                }
+            }
             let mut found = Vec::new();
             if let (Some((w, chis, eqs)), Some((f, law, clock))) = (win.as_mut(), clocked) {
                 let mut sc = [f.sc; CHUNK];
@@ -2461,5 +2488,59 @@ mod tests {
                 assert!(run == &runs[0], "case {k} in {periodic:?}");
             }
         }
+    }
+
+    /// The fracture stage nucleates exactly the bonds whose Drucker–Prager
+    /// equivalent stress of the pair tensor reaches their strength (F24,
+    /// F25), with σ_eq and the mean stress bit for bit as the formulas give
+    /// them: in a chunk where most pairs are contacts (whose bonds' stresses
+    /// are worked out in lanes of their own) as in chunks of mostly bonds.
+    #[test]
+    fn fracture_nucleates_the_bonds_at_their_strength() {
+        use rand::{Rng, SeedableRng};
+        let mut s = rock_in([false; 3]);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for st in s.elements.stress.iter_mut() {
+            *st = Sym(std::array::from_fn(|_| rng.gen_range(-1.0..1.0) * 15e6));
+        }
+        // The first chunk three pairs in four contacts, the others one in
+        // eight.
+        let np = s.pairs.len();
+        assert!(np > 3 * CHUNK);
+        for k in 0..np {
+            if (k < CHUNK && k % 4 != 0) || k % 8 == 7 {
+                s.pairs.state[k] = PairState::Contact;
+            }
+        }
+        let found = s.fracture_candidates();
+        let dp = s.materials[0].fracture.clone().expect("a brittle rock");
+        let (e, p) = (&s.elements, &s.pairs);
+        let expected: Vec<(usize, f64, f64, f64)> = (0..np)
+            .filter(|&k| p.state[k] == PairState::Bonded)
+            .filter_map(|k| {
+                let (i, j) = (p.i[k] as usize, p.j[k] as usize);
+                let tp = crate::fracture::drucker_prager::pair_tensor(
+                    &e.stress[i],
+                    &e.stress[j],
+                    p.q_i[k],
+                    p.q_j[k],
+                );
+                let seq = dp.equivalent_stress(&tp);
+                let sc = dp.compressive_strength * p.strength[k];
+                (seq >= sc).then_some((k, seq, tp.mean(), s.time + s.dt))
+            })
+            .collect();
+        let all_bits = |v: &[(usize, f64, f64, f64)]| -> Vec<(usize, u64, u64, u64)> {
+            (v.iter())
+                .map(|&(k, a, b, c)| (k, a.to_bits(), b.to_bits(), c.to_bits()))
+                .collect()
+        };
+        assert_eq!(all_bits(&found), all_bits(&expected));
+        let first = found.iter().filter(|f| f.0 < CHUNK).count();
+        assert!(
+            first > 5 && found.len() - first > 50,
+            "{first} of {}",
+            found.len()
+        );
     }
 }
