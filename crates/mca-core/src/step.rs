@@ -1725,13 +1725,13 @@ impl Simulation {
                     if !visited_from(y, o) {
                         continue;
                     }
-                    // SAFETY: pair k is visited once, from y, by
-                    // this run; another run gathers anew at once
-                    // only elements all of whose pairs it visits.
+                    // SAFETY: pair k is visited once, from y, by this run;
+                    // another run gathers anew at once only elements all of
+                    // whose pairs it visits.
                     let (si, sj, taui, tauj) =
                         unsafe { (sigma_i.at(k), sigma_j.at(k), tau_i.at(k), tau_j.at(k)) };
-                    // A bond with one yielded end: the change of the
-                    // other end's force, from the sides before.
+                    // A bond with one yielded end: the change of the other
+                    // end's force, from the sides before.
                     let one_yielded = match (plastic[i], plastic[j]) {
                         (Some(ret), None) => Some((j, ret, 2 * k as u32 + 1, *si, *taui)),
                         (None, Some(ret)) => Some((i, ret, 2 * k as u32, *sj, *tauj)),
@@ -1742,8 +1742,8 @@ impl Simulation {
                             let at = bond_geometry(rvec, r, area, w, c);
                             let change = force_change(ret, s0, t0, at);
                             if own(to) {
-                                // SAFETY: `to` is owned: later runs
-                                // leave its changes to after the runs.
+                                // SAFETY: `to` is owned: later runs leave
+                                // its changes to after the runs.
                                 let (f, mt) = unsafe { (forces.at(to), torques.at(to)) };
                                 add_force_change(f, mt, change, plane);
                             } else {
@@ -1760,8 +1760,8 @@ impl Simulation {
                     }
                 }
                 if own(y) {
-                    // SAFETY: y is owned: this run has visited all
-                    // its pairs, and no other run reaches y or them.
+                    // SAFETY: y is owned: this run has visited all its
+                    // pairs, and no other run reaches y or them.
                     regather(y);
                 } else {
                     later.gathers.push(y);
@@ -2287,6 +2287,8 @@ mod tests {
             drive(&mut s, |s| {
                 let step = s.steps;
                 let yielded = s.ws.plastic.iter().filter(|p| p.is_some()).count();
+                // Few: under one element in 16 (where the return once
+                // changed its method; both shares are still to be covered).
                 if yielded > 0 && yielded * 16 < n {
                     few += 1;
                 } else if yielded * 16 >= n {
