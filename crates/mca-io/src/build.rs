@@ -157,6 +157,19 @@ pub fn build(text: &str, file: &str) -> Result<Built, ScenarioError> {
 
 /// [`build`] with options.
 pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, ScenarioError> {
+    build_on_pool(text, file, options)
+}
+
+/// The build, on a worker of rayon's pool: its parallel loops (the
+/// packing's iterative solvers run thousands) then start there instead of
+/// each being handed to the pool from outside and waited for, which took
+/// more than half of the build of a small jittered specimen (BENCHMARKS.md,
+/// "Building a specimen").
+fn build_on_pool(text: &str, file: &str, options: Options) -> Result<Built, ScenarioError> {
+    rayon::scope(|_| build_here(text, file, options))
+}
+
+fn build_here(text: &str, file: &str, options: Options) -> Result<Built, ScenarioError> {
     let mut sf = parse(text, file)?;
     let mut c = Checker::new(text);
     let scenario_dir = std::path::Path::new(file)
