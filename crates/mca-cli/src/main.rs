@@ -1072,12 +1072,14 @@ fn sweep(
     let text = std::fs::read_to_string(scenario)
         .map_err(|e| bad_input(format!("{name}: cannot be read: {e}")))?;
     // The mode is the test's: rates, or the striker velocities of an SHPB.
+    // Every run has the same specimen: it is built once.
+    let specimens = mca_io::build::Specimens::default();
     let build = |value: Option<f64>, swept: Swept| {
         let (strain_rate, striker_velocity) = match swept {
             Swept::Rates => (value, None),
             Swept::Velocities => (None, value),
         };
-        mca_io::build::build_with(
+        mca_io::build::build_with_specimens(
             &text,
             &name,
             mca_io::build::Options {
@@ -1086,6 +1088,7 @@ fn sweep(
                 striker_velocity,
                 ..Default::default()
             },
+            &specimens,
         )
         .map_err(|e| bad_input(e.to_string()))
     };
@@ -1190,8 +1193,8 @@ fn sweep_runs(
     let cores = threads_or_default(None)?;
     // Rates that resolve to the same simulation (slow rates run at the
     // quasi-static rate with the same kept or floored times) are run once
-    // and their results copied. Each run is built when it starts, so that
-    // only the runs in progress are in memory.
+    // and their results copied. Each run is built when it starts (from the
+    // specimen built once), so that only the runs in progress are in memory.
     let keys: Vec<String> = rates
         .iter()
         .map(|r| match swept {

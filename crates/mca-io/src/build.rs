@@ -155,9 +155,52 @@ pub fn build(text: &str, file: &str) -> Result<Built, ScenarioError> {
     build_with(text, file, Options::default())
 }
 
+/// Specimens kept for several builds of one scenario (a sweep's rates or
+/// velocities): a build whose specimen has the specification of the one
+/// held takes a copy of it instead of building it again. Building is
+/// deterministic, so the copy has the bits a new build would have. Holds
+/// one specimen, the last built (for the sweep's duration, beside its
+/// runs: about 0.4 KiB per element).
+#[derive(Debug, Default)]
+pub struct Specimens {
+    held: std::sync::Mutex<Option<Specimen>>,
+    built: std::sync::atomic::AtomicUsize,
+}
+
+impl Specimens {
+    /// A copy of the specimen of `spec`, built unless it is the one held.
+    /// Concurrent builds of the same specimen wait for the first.
+    fn get(&self, spec: &SpecimenSpec) -> Result<Specimen, SpecimenError> {
+        let mut held = self.held.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(sp) = held.as_ref().filter(|sp| sp.spec == *spec) {
+            return Ok(sp.clone());
+        }
+        let sp = Specimen::build(spec)?;
+        self.built
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        *held = Some(sp.clone());
+        Ok(sp)
+    }
+
+    /// How many specimens have been built (the others were copies).
+    pub fn built(&self) -> usize {
+        self.built.load(std::sync::atomic::Ordering::Relaxed)
+    }
+}
+
 /// [`build`] with options.
 pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, ScenarioError> {
-    build_on_pool(text, file, options)
+    build_on_pool(text, file, options, None)
+}
+
+/// [`build_with`], the specimen taken from `specimens` where it holds it.
+pub fn build_with_specimens(
+    text: &str,
+    file: &str,
+    options: Options,
+    specimens: &Specimens,
+) -> Result<Built, ScenarioError> {
+    build_on_pool(text, file, options, Some(specimens))
 }
 
 /// The build, on a worker of rayon's pool: its parallel loops (the
@@ -165,11 +208,21 @@ pub fn build_with(text: &str, file: &str, options: Options) -> Result<Built, Sce
 /// each being handed to the pool from outside and waited for, which took
 /// more than half of the build of a small jittered specimen (BENCHMARKS.md,
 /// "Building a specimen").
-fn build_on_pool(text: &str, file: &str, options: Options) -> Result<Built, ScenarioError> {
-    rayon::scope(|_| build_here(text, file, options))
+fn build_on_pool(
+    text: &str,
+    file: &str,
+    options: Options,
+    specimens: Option<&Specimens>,
+) -> Result<Built, ScenarioError> {
+    rayon::scope(|_| build_here(text, file, options, specimens))
 }
 
-fn build_here(text: &str, file: &str, options: Options) -> Result<Built, ScenarioError> {
+fn build_here(
+    text: &str,
+    file: &str,
+    options: Options,
+    specimens: Option<&Specimens>,
+) -> Result<Built, ScenarioError> {
     let mut sf = parse(text, file)?;
     let mut c = Checker::new(text);
     let scenario_dir = std::path::Path::new(file)
@@ -856,7 +909,7 @@ fn build_here(text: &str, file: &str, options: Options) -> Result<Built, Scenari
         seed: seed.max(0) as u64,
         periodic,
     };
-    let specimen = match Specimen::build(&spec) {
+    let specimen = match specimens.map_or_else(|| Specimen::build(&spec), |c| c.get(&spec)) {
         Ok(sp) => Some(sp),
         Err(e) => {
             let (key, q) = match &e {

@@ -3,7 +3,7 @@
 
 mod common;
 use common::ROCK;
-use mca_io::build::{build_with, Options};
+use mca_io::build::{build_with, build_with_specimens, Options, Specimens};
 use mca_lab::protocol::{element_strength, TestKind};
 use mca_lab::{Observer, Outcome, Row};
 
@@ -391,4 +391,56 @@ frames = 0
         c[3] > 1.1 && t[3] > c[3],
         "tension {t:?}, compression {c:?}"
     );
+}
+
+/// A sweep's builds share their specimen: the build at another rate takes
+/// a copy of the one built, with the bits of a build of its own, and a
+/// scenario with another packing gets its own specimen.
+#[test]
+fn builds_at_several_rates_build_their_specimen_once() {
+    let text = scenario(ROCK, CYLINDER, "kind = \"uniaxial-compression\"");
+    let other = text.replace("seed = 3", "seed = 4");
+    assert_ne!(other, text);
+    let specimens = Specimens::default();
+    let build = |text: &str, rate: f64, shared: Option<&Specimens>| {
+        let options = Options {
+            strain_rate: Some(rate),
+            ..Default::default()
+        };
+        match shared {
+            Some(s) => build_with_specimens(text, "test.toml", options, s),
+            None => build_with(text, "test.toml", options),
+        }
+        .unwrap_or_else(|e| panic!("{e}"))
+    };
+    // The packing's centres, volumes and bonds, and the run's step.
+    let key = |b: &mca_io::build::Built| {
+        let (e, p) = (&b.plan.sim.elements, &b.plan.sim.pairs);
+        let bonds: Vec<_> = (0..p.len())
+            .map(|k| {
+                (
+                    p.i[k], p.j[k], p.image[k], p.area[k], p.q_i[k], p.q_j[k], p.rvec[k],
+                )
+            })
+            .collect();
+        (
+            e.pos.clone(),
+            e.volume.clone(),
+            bonds,
+            b.plan.sim.dt,
+            b.plan.n_steps,
+        )
+    };
+    build(&text, 1.0, Some(&specimens));
+    let fast = build(&text, 100.0, Some(&specimens));
+    assert_eq!(specimens.built(), 1);
+    let alone = build(&text, 100.0, None);
+    assert!(
+        key(&fast) == key(&alone),
+        "a copy differs from its own build"
+    );
+    let moved = build(&other, 100.0, Some(&specimens));
+    assert_eq!(specimens.built(), 2);
+    assert!(key(&moved) == key(&build(&other, 100.0, None)));
+    assert_ne!(moved.plan.sim.elements.pos, fast.plan.sim.elements.pos);
 }
