@@ -36,7 +36,7 @@ enum Command {
         /// Output directory [default: out/<scenario name>].
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Worker threads [default: all cores].
+        /// Worker threads [default: one per 1 024 elements, at most all cores].
         #[arg(long)]
         threads: Option<usize>,
         /// Replace the results of an earlier run in the output directory.
@@ -66,7 +66,7 @@ enum Command {
     Resume {
         /// The run's output directory (holding checkpoint.mca).
         dir: PathBuf,
-        /// Worker threads [default: all cores].
+        /// Worker threads [default: one per 1 024 elements, at most all cores].
         #[arg(long)]
         threads: Option<usize>,
         /// Checkpoint and stop again at this step (for tests).
@@ -268,6 +268,18 @@ fn main() -> ExitCode {
     }
 }
 
+/// The threads of a run of `elements` elements: `threads` if given, else
+/// one per [`mca_core::step::MIN_LEN`] elements, at least one and at most
+/// the cores. The step's loops split no finer, and a thread more only
+/// slows a smaller run down (BENCHMARKS.md, "Threads of a small run").
+fn run_threads(threads: Option<usize>, elements: usize) -> Result<usize, Fail> {
+    let n = threads_or_default(threads)?;
+    Ok(match threads {
+        Some(_) => n,
+        None => n.min(elements / mca_core::step::MIN_LEN).max(1),
+    })
+}
+
 fn threads_or_default(threads: Option<usize>) -> Result<usize, Fail> {
     match threads {
         Some(0) => Err(bad_input("--threads 0: must be at least 1")),
@@ -342,10 +354,11 @@ fn run(
     options: mca_io::build::Options,
     stop_at_step: Option<u64>,
 ) -> Result<(), Fail> {
-    let threads = threads_or_default(threads)?;
+    threads_or_default(threads)?;
     check_resolution(options.resolution)?;
     let built =
         mca_io::build::build_file_with(scenario, options).map_err(|e| bad_input(e.to_string()))?;
+    let threads = run_threads(threads, built.plan.sim.elements.len())?;
     let dir = out.unwrap_or_else(|| default_out(scenario));
     prepare_dir(&dir, force)?;
     if let Some(t) = &built.test {
@@ -478,7 +491,7 @@ fn resume(
     stop_at_step: Option<u64>,
     allow_unstable: bool,
 ) -> Result<(), Fail> {
-    let threads = threads_or_default(threads)?;
+    threads_or_default(threads)?;
     let path = dir.join(mca_io::checkpoint::FILE);
     if !path.exists() {
         let done = dir.join("summary.json").exists();
@@ -514,6 +527,7 @@ fn resume(
         c.scenario, c.sim.steps, built.plan.n_steps
     );
     built.plan.sim = c.sim;
+    let threads = run_threads(threads, built.plan.sim.elements.len())?;
     let resume = mca_io::job::Resume {
         progress: c.progress,
         writer: c.writer,
@@ -840,7 +854,7 @@ fn check(
     let p = &built.plan;
     let sim = &p.sim;
     let n = sim.elements.len() as f64;
-    let threads = threads_or_default(None)? as f64;
+    let threads = run_threads(None, sim.elements.len())? as f64;
     let element_steps = n * p.n_steps as f64;
     let g = &built.geometry;
     println!("scenario: {}", scenario.display());

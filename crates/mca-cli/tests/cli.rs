@@ -1087,3 +1087,26 @@ fn a_resumed_shpb_run_is_bit_identical_to_an_uninterrupted_one() {
         assert_eq!(summary_physics(&dir), summary_physics(&full), "{stops:?}");
     }
 }
+
+/// Without `--threads` a run takes one thread per 1 024 elements, at least
+/// one and at most the cores (more only slow a small run down), and `mca
+/// check` estimates the cost on as many; `--threads` is taken as given.
+#[test]
+fn runs_take_a_thread_per_1024_elements_unless_told() {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let tmp = tempfile::tempdir().unwrap();
+    for (extra, want) in [(&[][..], 1), (&["--threads", "2"][..], 2)] {
+        let out = tmp.path().join(format!("t{want}"));
+        let mut args = vec!["run", RESUME, "--out", out.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        mca_ok(&args);
+        assert_eq!(summary(&out)["threads"], want, "{args:?}");
+    }
+    for (file, elements) in [(RESUME, 240), ("examples/elastic-compression.toml", 3672)] {
+        let o = mca_ok(&["check", file]);
+        let text = String::from_utf8_lossy(&o.stdout);
+        assert!(text.contains(&format!("elements: {elements}\n")), "{text}");
+        let want = cores.min(elements / 1024).max(1);
+        assert!(text.contains(&format!(" on {want} threads (")), "{text}");
+    }
+}

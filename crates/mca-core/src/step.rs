@@ -37,7 +37,9 @@ use glam::DVec3;
 use rayon::prelude::*;
 use std::time::{Duration, Instant};
 
-const MIN_LEN: usize = 1024;
+/// Elements (or pairs) per parallel task: the step's loops split no finer,
+/// so a thread more than one per this many elements has little to do.
+pub const MIN_LEN: usize = 1024;
 /// Chunks of pairs per parallel task.
 const MIN_CHUNKS: usize = MIN_LEN / CHUNK;
 
