@@ -501,12 +501,28 @@ impl Simulation {
                 .iter()
                 .map(|m| m.p_wave_speed())
                 .fold(0.0, f64::max);
-        let bad = (0..e.len()).into_par_iter().position_first(|k| {
-            !e.pos[k].is_finite()
-                || !e.vel[k].is_finite()
-                || !e.stress[k].0.iter().all(|s| s.is_finite())
-                || e.vel[k].length() > v_max
-        })?;
+        // Whether element k is at fault, every test evaluated (no branch, so
+        // that a block of elements is checked in vector lanes).
+        let at_fault = |k: usize| {
+            let finite = |v: DVec3| v.x.is_finite() & v.y.is_finite() & v.z.is_finite();
+            let s = e.stress[k].0;
+            let stress = s.iter().fold(true, |all, x| all & x.is_finite());
+            !finite(e.pos[k]) | !finite(e.vel[k]) | !stress | (e.vel[k].length() > v_max)
+        };
+        // The first block with a fault (in tasks of the step's size), then
+        // its first element. Searched element by element, with the search's
+        // bookkeeping for each, the check took 5% of a 2 184-element run.
+        const BLOCK: usize = 256;
+        let blocks = e.len().div_ceil(BLOCK);
+        let first = (0..blocks)
+            .into_par_iter()
+            .with_min_len(crate::step::MIN_LEN / BLOCK)
+            .position_first(|b| {
+                (b * BLOCK..e.len().min((b + 1) * BLOCK)).fold(false, |any, k| any | at_fault(k))
+            })?;
+        let bad = (first * BLOCK..e.len())
+            .find(|&k| at_fault(k))
+            .expect("the block holds a fault");
         let (quantity, value) = if !e.pos[bad].is_finite() {
             ("position", e.pos[bad].length())
         } else if !e.stress[bad].0.iter().all(|s| s.is_finite()) {

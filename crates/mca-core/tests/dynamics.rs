@@ -253,3 +253,39 @@ fn a_simulation_taking_the_bonds_is_the_one_borrowing_them() {
     };
     assert_eq!(bits(&a), bits(&b));
 }
+
+/// The health check finds the first element at fault in index order,
+/// whichever of its blocks of elements that lies in and whatever else is
+/// at fault after it: a non-finite position, velocity or stress, or a
+/// speed above half the P-wave speed (and not at it).
+#[test]
+fn the_health_check_reports_the_first_element_at_fault() {
+    let mut s = periodic_cell(Lattice::SimpleCubic, 0.0, 10.0, 0.25);
+    let n = s.elements.len();
+    assert_eq!(n, 1000);
+    assert!(s.fault().is_none());
+    let limit = 0.5 * s.materials[0].p_wave_speed();
+    // At the limit is not above it.
+    s.elements.vel[3] = DVec3::new(0.0, limit, 0.0);
+    assert!(s.fault().is_none());
+    let fault = |s: &Simulation| {
+        let f = s.fault().expect("a fault");
+        assert_eq!(f.limit, limit);
+        (f.element, f.quantity, f.value)
+    };
+    s.elements.vel[n - 1] = DVec3::new(0.0, 0.0, -2.0 * limit);
+    assert_eq!(fault(&s), (n - 1, "velocity", 2.0 * limit));
+    s.elements.vel[700] = DVec3::new(f64::NAN, 0.0, 0.0);
+    let (k, what, v) = fault(&s);
+    assert_eq!((k, what), (700, "velocity"));
+    assert!(v.is_nan());
+    s.elements.stress[300].0[4] = f64::INFINITY;
+    let (k, what, v) = fault(&s);
+    assert_eq!((k, what), (300, "stress"));
+    assert!(v.is_nan());
+    s.elements.pos[257].y = f64::NEG_INFINITY;
+    let (k, what, v) = fault(&s);
+    assert_eq!((k, what, v), (257, "position", f64::INFINITY));
+    s.elements.vel[256] = DVec3::new(1.5 * limit, 0.0, 0.0);
+    assert_eq!(fault(&s), (256, "velocity", 1.5 * limit));
+}
