@@ -1129,6 +1129,7 @@ fn sweep(
         // Validate at the first velocity too (a prescribed pulse refuses
         // velocities here).
         build(Some(v[0]), Swept::Velocities)?;
+        let elements = first.plan.sim.elements.len();
         drop(first);
         return sweep_runs(
             scenario,
@@ -1138,7 +1139,7 @@ fn sweep(
             jobs,
             force,
             &test,
-            Swept::Velocities,
+            (Swept::Velocities, elements),
             &|v| build(v, Swept::Velocities),
         );
     }
@@ -1162,6 +1163,7 @@ fn sweep(
         rates.push(reference);
         rates.sort_by(f64::total_cmp);
     }
+    let elements = first.plan.sim.elements.len();
     drop(first);
     sweep_runs(
         scenario,
@@ -1171,13 +1173,13 @@ fn sweep(
         jobs,
         force,
         &test,
-        Swept::Rates,
+        (Swept::Rates, elements),
         &|v| build(v, Swept::Rates),
     )
 }
 
 /// Run the sweep's values (rates or striker velocities), in parallel,
-/// and write its outputs.
+/// and write its outputs (`elements`: the specimen's).
 #[allow(clippy::too_many_arguments)]
 fn sweep_runs(
     scenario: &Path,
@@ -1187,7 +1189,7 @@ fn sweep_runs(
     jobs: Option<usize>,
     force: bool,
     test: &mca_io::protocol::TestSetup,
-    swept: Swept,
+    (swept, elements): (Swept, usize),
     build: &(dyn Fn(Option<f64>) -> Result<mca_io::build::Built, Fail> + Sync),
 ) -> Result<(), Fail> {
     use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
@@ -1226,7 +1228,11 @@ fn sweep_runs(
         None => cores,
     }
     .min(unique.len());
-    let threads = (cores / jobs).max(1);
+    // The cores shared among the runs at a time, and no more threads to a
+    // run than `mca run` would take (`run_threads`).
+    let threads = (cores / jobs)
+        .min(elements / mca_core::step::MIN_LEN)
+        .max(1);
     eprintln!(
         "sweep of {} {}s ({} distinct runs), {} at a time on {} thread(s) each; results in {}",
         rates.len(),

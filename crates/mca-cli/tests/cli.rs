@@ -1110,3 +1110,27 @@ fn runs_take_a_thread_per_1024_elements_unless_told() {
         assert!(text.contains(&format!(" on {want} threads (")), "{text}");
     }
 }
+
+/// A sweep shares the cores among its runs at a time, and gives a run no
+/// more threads than `mca run` would: one per 1 024 elements.
+#[test]
+fn a_sweep_of_a_small_specimen_runs_on_one_thread() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("sweep");
+    let o = mca_ok(&[
+        "sweep",
+        SWEEP,
+        "--rates",
+        "100",
+        "--jobs",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let err = stderr(&o);
+    assert!(
+        err.contains("(1 distinct runs), 1 at a time on 1 thread(s) each"),
+        "{err}"
+    );
+    assert_eq!(summary(&out.join("rate_1e2_per_s"))["threads"], 1);
+}
