@@ -269,15 +269,21 @@ fn main() -> ExitCode {
 }
 
 /// The threads of a run of `elements` elements: `threads` if given, else
-/// one per [`mca_core::step::MIN_LEN`] elements, at least one and at most
-/// the cores. The step's loops split no finer, and a thread more only
-/// slows a smaller run down (BENCHMARKS.md, "Threads of a small run").
+/// the cores, at most [`useful_threads`].
 fn run_threads(threads: Option<usize>, elements: usize) -> Result<usize, Fail> {
     let n = threads_or_default(threads)?;
     Ok(match threads {
         Some(_) => n,
-        None => n.min(elements / mca_core::step::MIN_LEN).max(1),
+        None => n.min(useful_threads(elements)),
     })
+}
+
+/// The most threads a run of `elements` elements gains from: one per
+/// [`mca_core::step::MIN_LEN`] elements, at least one. The step's loops
+/// split no finer, and a thread more only slows a smaller run down
+/// (BENCHMARKS.md, "Threads of a small run").
+fn useful_threads(elements: usize) -> usize {
+    (elements / mca_core::step::MIN_LEN).max(1)
 }
 
 fn threads_or_default(threads: Option<usize>) -> Result<usize, Fail> {
@@ -1229,10 +1235,8 @@ fn sweep_runs(
     }
     .min(unique.len());
     // The cores shared among the runs at a time, and no more threads to a
-    // run than `mca run` would take (`run_threads`).
-    let threads = (cores / jobs)
-        .min(elements / mca_core::step::MIN_LEN)
-        .max(1);
+    // run than it gains from.
+    let threads = (cores / jobs).clamp(1, useful_threads(elements));
     eprintln!(
         "sweep of {} {}s ({} distinct runs), {} at a time on {} thread(s) each; results in {}",
         rates.len(),
