@@ -901,7 +901,7 @@ fn check(
         format_quantity(built.length / built.p_wave_speed, Dim::Time),
         built.length / built.p_wave_speed / sim.dt
     );
-    let gib = 1024.0 * 1024.0 * 1024.0;
+    let gib = mca_io::build::GIB;
     println!(
         "estimated memory: {:.2} GiB{}",
         mca_io::build::memory_estimate(n, mca_io::build::rings(built.material.kinetics.as_ref()))
@@ -1135,7 +1135,7 @@ fn sweep(
         // Validate at the first velocity too (a prescribed pulse refuses
         // velocities here).
         build(Some(v[0]), Swept::Velocities)?;
-        let elements = first.plan.sim.elements.len();
+        let size = RunSize::of(&first, &specimens);
         drop(first);
         return sweep_runs(
             scenario,
@@ -1145,7 +1145,7 @@ fn sweep(
             jobs,
             force,
             &test,
-            (Swept::Velocities, elements),
+            (Swept::Velocities, size),
             &|v| build(v, Swept::Velocities),
         );
     }
@@ -1169,7 +1169,7 @@ fn sweep(
         rates.push(reference);
         rates.sort_by(f64::total_cmp);
     }
-    let elements = first.plan.sim.elements.len();
+    let size = RunSize::of(&first, &specimens);
     drop(first);
     sweep_runs(
         scenario,
@@ -1179,13 +1179,45 @@ fn sweep(
         jobs,
         force,
         &test,
-        (Swept::Rates, elements),
+        (Swept::Rates, size),
         &|v| build(v, Swept::Rates),
     )
 }
 
+/// The size of a sweep's runs.
+#[derive(Clone, Copy, Debug)]
+struct RunSize {
+    /// The specimen's elements.
+    elements: usize,
+    /// The memory a run may take ([`mca_io::build::memory_estimate`]) [bytes].
+    memory: f64,
+    /// The memory of the specimen the sweep keeps for its builds [bytes].
+    kept: f64,
+}
+
+impl RunSize {
+    fn of(built: &mca_io::build::Built, specimens: &mca_io::build::Specimens) -> RunSize {
+        let elements = built.plan.sim.elements.len();
+        let rings = mca_io::build::rings(built.material.kinetics.as_ref());
+        RunSize {
+            elements,
+            memory: mca_io::build::memory_estimate(elements as f64, rings),
+            kept: specimens.bytes(),
+        }
+    }
+
+    /// How many of `jobs` runs at a time fit, beside the kept specimen, in
+    /// the share of `machine` bytes a single run may take (80%, as the
+    /// build's check): at least one (the build refuses a run that does not
+    /// fit alone).
+    fn runs_that_fit(&self, jobs: usize, machine: f64) -> usize {
+        let room = 0.8 * machine - self.kept;
+        jobs.min((room / self.memory).floor().max(1.0) as usize)
+    }
+}
+
 /// Run the sweep's values (rates or striker velocities), in parallel,
-/// and write its outputs (`elements`: the specimen's).
+/// and write its outputs.
 #[allow(clippy::too_many_arguments)]
 fn sweep_runs(
     scenario: &Path,
@@ -1195,7 +1227,7 @@ fn sweep_runs(
     jobs: Option<usize>,
     force: bool,
     test: &mca_io::protocol::TestSetup,
-    (swept, elements): (Swept, usize),
+    (swept, size): (Swept, RunSize),
     build: &(dyn Fn(Option<f64>) -> Result<mca_io::build::Built, Fail> + Sync),
 ) -> Result<(), Fail> {
     use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
@@ -1234,9 +1266,22 @@ fn sweep_runs(
         None => cores,
     }
     .min(unique.len());
+    // As many at a time as fit in memory.
+    let jobs = match mca_io::build::machine_memory() {
+        Some(machine) if size.runs_that_fit(jobs, machine) < jobs => {
+            let fit = size.runs_that_fit(jobs, machine);
+            eprintln!(
+                "note: {jobs} runs at a time would need about {:.1} GiB of this machine's {:.1} GiB; {fit} at a time",
+                (jobs as f64 * size.memory + size.kept) / mca_io::build::GIB,
+                machine / mca_io::build::GIB
+            );
+            fit
+        }
+        _ => jobs,
+    };
     // The cores shared among the runs at a time, and no more threads to a
     // run than it gains from.
-    let threads = (cores / jobs).clamp(1, useful_threads(elements));
+    let threads = (cores / jobs).clamp(1, useful_threads(size.elements));
     eprintln!(
         "sweep of {} {}s ({} distinct runs), {} at a time on {} thread(s) each; results in {}",
         rates.len(),
@@ -1813,4 +1858,27 @@ fn write_sweep(
             rows,
         },
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::RunSize;
+
+    /// Runs at a time are as many as fit beside the kept specimen in 80%
+    /// of the machine, at least one, at most those asked for.
+    #[test]
+    fn a_sweep_runs_as_many_at_a_time_as_fit_in_memory() {
+        let size = RunSize {
+            elements: 1_000_000,
+            memory: 6.0,
+            kept: 1.0,
+        };
+        // 0.8 × 24 − 1 = 18.2: three runs of 6.
+        assert_eq!(size.runs_that_fit(8, 24.0), 3);
+        assert_eq!(size.runs_that_fit(2, 24.0), 2);
+        // 0.8 × 16.25 − 1 = 12 exactly: two.
+        assert_eq!(size.runs_that_fit(4, 16.25), 2);
+        // Not even one fits: one (the build refuses what cannot run alone).
+        assert_eq!(size.runs_that_fit(2, 5.0), 1);
+    }
 }

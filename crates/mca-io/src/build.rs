@@ -104,7 +104,8 @@ fn vector(c: &mut Checker, v: &Spanned<Vec<Quantity>>, key: &str, dim: Dim) -> O
     ok.then_some(out)
 }
 
-const GIB: f64 = 1024.0 * 1024.0 * 1024.0;
+/// Bytes in a GiB.
+pub const GIB: f64 = 1024.0 * 1024.0 * 1024.0;
 
 /// Peak memory of a run of `elements` elements [bytes]: 2.5 KiB per
 /// element, over the peaks measured at 10⁶ elements (BENCHMARKS.md: 1.33 KiB
@@ -185,6 +186,17 @@ impl Specimens {
     /// How many specimens have been built (the others were copies).
     pub fn built(&self) -> usize {
         self.built.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// The memory the specimen held takes [bytes] (0 if none).
+    pub fn bytes(&self) -> f64 {
+        let held = self.held.lock().unwrap_or_else(|e| e.into_inner());
+        held.as_ref().map_or(0.0, |sp| {
+            let per_element = std::mem::size_of::<DVec3>() + std::mem::size_of::<f64>();
+            (sp.positions.len() * per_element
+                + sp.bonds.len() * std::mem::size_of::<mca_core::specimen::Bond>())
+                as f64
+        })
     }
 }
 
