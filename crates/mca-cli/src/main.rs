@@ -1207,11 +1207,11 @@ impl RunSize {
     }
 
     /// How many of `jobs` runs at a time fit, beside the kept specimen, in
-    /// the share of `machine` bytes a single run may take (80%, as the
-    /// build's check): at least one (the build refuses a run that does not
-    /// fit alone).
+    /// the share of `machine` bytes a single run may take
+    /// ([`mca_io::build::MEMORY_SHARE`], as the build's check): at least
+    /// one (the build refuses a run that does not fit alone).
     fn runs_that_fit(&self, jobs: usize, machine: f64) -> usize {
-        let room = 0.8 * machine - self.kept;
+        let room = mca_io::build::MEMORY_SHARE * machine - self.kept;
         jobs.min((room / self.memory).floor().max(1.0) as usize)
     }
 }
@@ -1267,18 +1267,16 @@ fn sweep_runs(
     }
     .min(unique.len());
     // As many at a time as fit in memory.
-    let jobs = match mca_io::build::machine_memory() {
-        Some(machine) if size.runs_that_fit(jobs, machine) < jobs => {
-            let fit = size.runs_that_fit(jobs, machine);
-            eprintln!(
-                "note: {jobs} runs at a time would need about {:.1} GiB of this machine's {:.1} GiB; {fit} at a time",
-                (jobs as f64 * size.memory + size.kept) / mca_io::build::GIB,
-                machine / mca_io::build::GIB
-            );
-            fit
-        }
-        _ => jobs,
-    };
+    let machine = mca_io::build::machine_memory();
+    let fit = machine.map_or(jobs, |m| size.runs_that_fit(jobs, m));
+    if let (Some(machine), true) = (machine, fit < jobs) {
+        eprintln!(
+            "note: {jobs} runs at a time would need about {:.1} GiB of this machine's {:.1} GiB; {fit} at a time",
+            (jobs as f64 * size.memory + size.kept) / mca_io::build::GIB,
+            machine / mca_io::build::GIB
+        );
+    }
+    let jobs = fit;
     // The cores shared among the runs at a time, and no more threads to a
     // run than it gains from.
     let threads = (cores / jobs).clamp(1, useful_threads(size.elements));

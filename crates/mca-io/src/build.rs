@@ -107,6 +107,10 @@ fn vector(c: &mut Checker, v: &Spanned<Vec<Quantity>>, key: &str, dim: Dim) -> O
 /// Bytes in a GiB.
 pub const GIB: f64 = 1024.0 * 1024.0 * 1024.0;
 
+/// The share of the machine's memory a run may take without
+/// `allow_large_memory` (and a sweep's runs at a time together).
+pub const MEMORY_SHARE: f64 = 0.8;
+
 /// Peak memory of a run of `elements` elements [bytes]: 2.5 KiB per
 /// element, over the peaks measured at 10⁶ elements (BENCHMARKS.md: 1.33 KiB
 /// with the elastic law, the build of the packing and frames included;
@@ -542,7 +546,7 @@ fn build_here(
             );
         } else if let Some(total) = machine_memory() {
             let need = memory_estimate(count, rings(kinetics.as_ref()));
-            if need > 0.8 * total && !options.allow_large_memory {
+            if need > MEMORY_SHARE * total && !options.allow_large_memory {
                 c.bad_value(
                     s.element_size.span(),
                     "specimen.element_size",
