@@ -1284,12 +1284,7 @@ fn build_here(
             let d = shpb_run.as_ref().map(|r| r.duration).unwrap_or(0.0);
             (d / sim.dt).ceil() as u64
         }
-        (_, _, Some(ts)) => {
-            // Strain at time t after a sine ramp: ε̇ (t − t_r (1 − 2/π)).
-            let t_end =
-                ts.max_strain / ts.rate.simulated + ts.ramp * (1.0 - 2.0 / std::f64::consts::PI);
-            (1.02 * t_end / sim.dt).ceil() as u64
-        }
+        (_, _, Some(ts)) => (1.02 * ts.time_to_strain(ts.max_strain) / sim.dt).ceil() as u64,
         (Some(t), _, _) => (t / sim.dt).ceil() as u64,
         (None, Some(eps), None) => {
             // Estimate from the driven separation rate; the strain stops it.
@@ -1872,6 +1867,12 @@ pub fn build_file(path: &std::path::Path) -> Result<Built, ScenarioError> {
 
 /// [`build_file`] with options.
 pub fn build_file_with(path: &std::path::Path, options: Options) -> Result<Built, ScenarioError> {
+    let (text, name) = read_scenario(path)?;
+    build_with(&text, &name, options)
+}
+
+/// The text of the scenario file at `path`, and its name for messages.
+pub fn read_scenario(path: &std::path::Path) -> Result<(String, String), ScenarioError> {
     let name = path.display().to_string();
     let bytes = std::fs::read(path).map_err(|e| ScenarioError {
         file: name.clone(),
@@ -1891,7 +1892,7 @@ pub fn build_file_with(path: &std::path::Path, options: Options) -> Result<Built
             message: "is not UTF-8 text (is it a TOML scenario file?)".into(),
         }],
     })?;
-    build_with(&text, &name, options)
+    Ok((text, name))
 }
 
 /// Keep the ScenarioFile type reachable for tools that edit scenarios.

@@ -125,6 +125,21 @@ pub fn inertia_warning(rate: f64, transits: f64) -> Option<String> {
 }
 
 impl TestSetup {
+    /// The time at which the platens have strained the specimen by
+    /// `strain` at the simulated rate ε̇ [s]. The platen speed follows the
+    /// sine ramp of [`mca_core::loading::ramp_factor`], so the strain is
+    /// ε̇ (2 t_r/π)(1 − cos(π t/(2 t_r))) within the ramp t_r and
+    /// ε̇ (t − t_r (1 − 2/π)) after it.
+    pub fn time_to_strain(&self, strain: f64) -> f64 {
+        let (rate, ramp) = (self.rate.simulated, self.ramp);
+        let two_over_pi = 2.0 / std::f64::consts::PI;
+        if strain >= rate * ramp * two_over_pi {
+            strain / rate + ramp * (1.0 - two_over_pi)
+        } else {
+            ramp * two_over_pi * (1.0 - strain / (rate * ramp * two_over_pi)).acos()
+        }
+    }
+
     /// What `mca check` and `mca sweep` say of one rate: how it runs, and
     /// the inertia warning if it applies.
     pub fn describe_rate(&self, rate: f64) -> Vec<String> {
