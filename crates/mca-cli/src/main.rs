@@ -852,11 +852,20 @@ fn check(
         striker_velocity: velocities.as_ref().map(|v| v[0]),
         ..Default::default()
     };
-    let built =
-        mca_io::build::build_file_with(scenario, options).map_err(|e| bad_input(e.to_string()))?;
+    let (text, name) =
+        mca_io::build::read_scenario(scenario).map_err(|e| bad_input(e.to_string()))?;
+    // The runs of a sweep have one specimen: it is built once.
+    let specimens = mca_io::build::Specimens::default();
+    let build = |options| {
+        mca_io::build::build_with_specimens(&text, &name, options, &specimens)
+            .map_err(|e| bad_input(e.to_string()))
+    };
+    let built = build(options)?;
     if let Some(t) = &built.test {
         refuse_flags(t.params.kind, rates.is_some(), velocities.is_some())?;
     }
+    // The rates of a sweep, when the check covers several.
+    let mut sweep_rates = None;
     let p = &built.plan;
     let sim = &p.sim;
     let n = sim.elements.len() as f64;
@@ -967,35 +976,180 @@ fn check(
                 pr.rates.clone()
             }
         });
-        for r in list {
+        for &r in &list {
             for line in t.describe_rate(r) {
                 println!("{line}");
             }
         }
+        sweep_rates = Some(list).filter(|l| l.len() > 1);
         for n in &t.notes {
             if !n.contains("too slow to simulate") && !n.starts_with("warning") {
                 println!("note: {n}");
             }
         }
     }
+    // A standard test stops at the post-peak drop, if it has one, or at
+    // its strain limit: the steps to the estimated failure strain as well.
+    let to_failure = (built.test.as_ref())
+        .filter(|t| t.shpb.is_none() && t.params.stop_drop > 0.0)
+        .map(|t| (steps_to_failure(t, sim.dt), t.params.stop_drop));
+    let size = RunSize::of(&built, &specimens);
+    let test = built.test;
     // The cost: a few steps of this very scenario, timed on this machine.
     // On a pool of the run's threads, as `mca run` steps.
     let mut probe = built.plan.sim;
-    let steps = (PROBE_ELEMENT_STEPS / n).clamp(2.0, 50.0) as usize;
-    let pool =
-        mca_io::job::thread_pool(threads as usize).map_err(|message| Fail { code: 1, message })?;
-    probe.timed_steps(&pool, 1);
-    let elapsed = probe.timed_steps(&pool, steps);
-    let rate = (steps as f64 * n) / elapsed.max(1e-9);
-    println!(
-        "estimated cost: {:.3e} element-steps, about {} on {} threads ({:.2e} element-steps/s, measured over {} steps of this scenario)",
-        element_steps,
-        format_quantity(element_steps / rate, Dim::Time),
-        threads,
-        rate,
-        steps
+    let (rate, steps) = throughput(&mut probe, threads as usize)?;
+    let time = |element_steps: f64| wall_time(element_steps / rate);
+    let measured = format!(
+        "on {threads} threads ({rate:.2e} element-steps/s, measured over {steps} steps of this scenario)"
     );
+    match to_failure {
+        Some((failure, drop)) => println!(
+            "estimated cost: {:.3e} element-steps to the estimated failure strain, {:.3e} to the strain limit; about {} to {} {measured}; the run stops at the {:.0}% post-peak drop or at the strain limit, whichever comes first",
+            n * failure as f64,
+            element_steps,
+            time(n * failure as f64),
+            time(element_steps),
+            100.0 * drop
+        ),
+        None => println!(
+            "estimated cost: {element_steps:.3e} element-steps, about {} {measured}",
+            time(element_steps)
+        ),
+    }
+    if let (Some(list), Some(test)) = (sweep_rates, &test) {
+        let runs = |rate: f64| {
+            build(mca_io::build::Options {
+                strain_rate: Some(rate),
+                ..options
+            })
+        };
+        check_sweep(
+            &list,
+            test,
+            &runs,
+            &size,
+            &mut probe,
+            (threads as usize, rate),
+        )?;
+    }
     println!("ok");
+    Ok(())
+}
+
+/// A wall time of `seconds` for humans: in s (or ms) up to two minutes,
+/// then in minutes up to two hours, then in hours.
+fn wall_time(seconds: f64) -> String {
+    if seconds < 120.0 {
+        format_quantity(seconds, Dim::Time)
+    } else if seconds < 7200.0 {
+        format!("{:.0} min", seconds / 60.0)
+    } else {
+        format!("{:.1} h", seconds / 3600.0)
+    }
+}
+
+/// The steps of a test run to its estimated failure strain, with time step
+/// `dt`.
+fn steps_to_failure(t: &mca_io::protocol::TestSetup, dt: f64) -> u64 {
+    (t.time_to_strain(t.strain_estimate) / dt).ceil() as u64
+}
+
+/// The element-steps per second of `sim` on a pool of `threads` threads,
+/// over a few steps after one, and those steps.
+fn throughput(sim: &mut mca_core::sim::Simulation, threads: usize) -> Result<(f64, usize), Fail> {
+    let n = sim.elements.len() as f64;
+    let steps = (PROBE_ELEMENT_STEPS / n).clamp(2.0, 50.0) as usize;
+    let pool = mca_io::job::thread_pool(threads).map_err(|message| Fail { code: 1, message })?;
+    sim.timed_steps(&pool, 1);
+    let elapsed = sim.timed_steps(&pool, steps);
+    Ok(((steps as f64 * n) / elapsed.max(1e-9), steps))
+}
+
+/// What `mca check` says of a sweep of `rates`: the steps of each distinct
+/// run (built by `runs`), and the element-steps and wall time of all of
+/// them as `mca sweep` would run them, with the throughput of `probe` on a
+/// run's threads (`measured` is the rate already measured, on its
+/// threads).
+fn check_sweep(
+    rates: &[f64],
+    test: &mca_io::protocol::TestSetup,
+    runs: &dyn Fn(f64) -> Result<mca_io::build::Built, Fail>,
+    size: &RunSize,
+    probe: &mut mca_core::sim::Simulation,
+    measured: (usize, f64),
+) -> Result<(), Fail> {
+    let keys: Vec<String> = rates.iter().map(|r| test.run_key(*r)).collect();
+    let same_as = same_runs(&keys);
+    let stops = test.params.stop_drop > 0.0;
+    // (element-steps to the estimated failure strain, at most) of each run.
+    let mut cost = Vec::new();
+    for (k, &rate) in rates.iter().enumerate() {
+        if same_as[k].is_some() {
+            continue;
+        }
+        let b = runs(rate)?;
+        let t = b.test.as_ref().expect("a test scenario builds a test");
+        let at_most = b.plan.n_steps;
+        let failure = if stops {
+            steps_to_failure(t, b.plan.sim.dt)
+        } else {
+            at_most
+        };
+        let copies: Vec<String> = (0..rates.len())
+            .filter(|&c| same_as[c] == Some(k))
+            .map(|c| format_quantity(rates[c], Dim::Rate))
+            .collect();
+        let steps = if stops {
+            format!("{failure} steps to the estimated failure strain, {at_most} at most")
+        } else {
+            format!("{at_most} steps (stop_drop = 0: to the strain limit)")
+        };
+        println!(
+            "run at {}{}: {steps}",
+            format_quantity(rate, Dim::Rate),
+            if copies.is_empty() {
+                String::new()
+            } else {
+                format!(" (and {})", copies.join(", "))
+            }
+        );
+        let n = b.plan.sim.elements.len() as f64;
+        cost.push((n * failure as f64, n * at_most as f64));
+    }
+    let layout = sweep_layout(None, cost.len(), size)?;
+    if let Some(note) = &layout.note {
+        println!("{note}");
+    }
+    let rate = if layout.threads == measured.0 {
+        measured.1
+    } else {
+        throughput(probe, layout.threads)?.0
+    };
+    let wall = |part: fn(&(f64, f64)) -> f64| {
+        let durations: Vec<f64> = cost.iter().map(|c| part(c) / rate).collect();
+        wall_time(sweep_wall_time(&durations, layout.jobs))
+    };
+    let (failure, at_most) = (
+        cost.iter().map(|c| c.0).sum::<f64>(),
+        cost.iter().map(|c| c.1).sum::<f64>(),
+    );
+    let total = if stops {
+        format!(
+            "{failure:.3e} element-steps to the estimated failure strains, {at_most:.3e} at most; about {} to {}",
+            wall(|c| c.0),
+            wall(|c| c.1)
+        )
+    } else {
+        format!("{at_most:.3e} element-steps, about {}", wall(|c| c.1))
+    };
+    println!(
+        "sweep: {} rates ({} distinct runs), {} at a time on {} thread(s) each: {total} ({rate:.2e} element-steps/s a run)",
+        rates.len(),
+        cost.len(),
+        layout.jobs,
+        layout.threads,
+    );
     Ok(())
 }
 
@@ -1216,6 +1370,66 @@ impl RunSize {
     }
 }
 
+/// How a sweep runs its distinct runs.
+struct Layout {
+    /// Runs at a time.
+    jobs: usize,
+    /// Threads of each run.
+    threads: usize,
+    /// Why fewer runs go at a time than asked, if they do.
+    note: Option<String>,
+}
+
+/// The layout of a sweep of `runs` distinct runs of `size`: `jobs` at a
+/// time (one per core unless told), no more than there are runs, and no
+/// more than fit in memory; the cores shared among them, and no more
+/// threads to a run than it gains from.
+fn sweep_layout(jobs: Option<usize>, runs: usize, size: &RunSize) -> Result<Layout, Fail> {
+    let cores = threads_or_default(None)?;
+    let asked = match jobs {
+        Some(0) => return Err(bad_input("--jobs 0: must be at least 1")),
+        Some(j) => j,
+        None => cores,
+    }
+    .min(runs);
+    let machine = mca_io::build::machine_memory();
+    let jobs = machine.map_or(asked, |m| size.runs_that_fit(asked, m));
+    let note = machine.filter(|_| jobs < asked).map(|machine| {
+        format!(
+            "note: {asked} runs at a time would need about {:.1} GiB of this machine's {:.1} GiB; {jobs} at a time",
+            (asked as f64 * size.memory + size.kept) / mca_io::build::GIB,
+            machine / mca_io::build::GIB
+        )
+    });
+    Ok(Layout {
+        jobs,
+        threads: (cores / jobs).clamp(1, useful_threads(size.elements)),
+        note,
+    })
+}
+
+/// For each of a sweep's values, the first earlier one whose run it copies
+/// (the same key), if any.
+fn same_runs(keys: &[String]) -> Vec<Option<usize>> {
+    (0..keys.len())
+        .map(|k| (0..k).find(|&j| keys[j] == keys[k]))
+        .collect()
+}
+
+/// The wall time of runs that take `durations`, started in that order,
+/// each as soon as one of `jobs` slots comes free (as a sweep starts its
+/// runs).
+fn sweep_wall_time(durations: &[f64], jobs: usize) -> f64 {
+    let mut free = vec![0.0f64; jobs.max(1)];
+    for d in durations {
+        let first = (0..free.len())
+            .min_by(|&a, &b| free[a].total_cmp(&free[b]))
+            .expect("at least one slot");
+        free[first] += d;
+    }
+    free.into_iter().fold(0.0, f64::max)
+}
+
 /// Run the sweep's values (rates or striker velocities), in parallel,
 /// and write its outputs.
 #[allow(clippy::too_many_arguments)]
@@ -1244,7 +1458,6 @@ fn sweep_runs(
             eprintln!("{line}");
         }
     }
-    let cores = threads_or_default(None)?;
     // Rates that resolve to the same simulation (slow rates run at the
     // quasi-static rate with the same kept or floored times) are run once
     // and their results copied. Each run is built when it starts (from the
@@ -1256,30 +1469,16 @@ fn sweep_runs(
             Swept::Velocities => format!("v{:x}", r.to_bits()),
         })
         .collect();
-    let same_as: Vec<Option<usize>> = (0..rates.len())
-        .map(|k| (0..k).find(|&j| keys[j] == keys[k]))
-        .collect();
+    let same_as = same_runs(&keys);
     let unique: Vec<usize> = (0..rates.len()).filter(|&k| same_as[k].is_none()).collect();
-    let jobs = match jobs {
-        Some(0) => return Err(bad_input("--jobs 0: must be at least 1")),
-        Some(j) => j,
-        None => cores,
+    let Layout {
+        jobs,
+        threads,
+        note,
+    } = sweep_layout(jobs, unique.len(), &size)?;
+    if let Some(note) = note {
+        eprintln!("{note}");
     }
-    .min(unique.len());
-    // As many at a time as fit in memory.
-    let machine = mca_io::build::machine_memory();
-    let fit = machine.map_or(jobs, |m| size.runs_that_fit(jobs, m));
-    if let (Some(machine), true) = (machine, fit < jobs) {
-        eprintln!(
-            "note: {jobs} runs at a time would need about {:.1} GiB of this machine's {:.1} GiB; {fit} at a time",
-            (jobs as f64 * size.memory + size.kept) / mca_io::build::GIB,
-            machine / mca_io::build::GIB
-        );
-    }
-    let jobs = fit;
-    // The cores shared among the runs at a time, and no more threads to a
-    // run than it gains from.
-    let threads = (cores / jobs).clamp(1, useful_threads(size.elements));
     eprintln!(
         "sweep of {} {}s ({} distinct runs), {} at a time on {} thread(s) each; results in {}",
         rates.len(),
@@ -1878,5 +2077,27 @@ mod tests {
         assert_eq!(size.runs_that_fit(4, 16.25), 2);
         // Not even one fits: one (the build refuses what cannot run alone).
         assert_eq!(size.runs_that_fit(2, 5.0), 1);
+    }
+
+    /// Runs start in their order, each on the first slot to come free.
+    #[test]
+    fn a_sweeps_wall_time_is_that_of_its_runs_started_in_order() {
+        use super::sweep_wall_time;
+        // Two slots: 4 | 3, then 2 after 3 (ends at 5), 1 after 4 (5).
+        assert_eq!(sweep_wall_time(&[4.0, 3.0, 2.0, 1.0], 2), 5.0);
+        // The short runs first: 1 | 2, 3 after 1 (4), 4 after 2 (6).
+        assert_eq!(sweep_wall_time(&[1.0, 2.0, 3.0, 4.0], 2), 6.0);
+        assert_eq!(sweep_wall_time(&[4.0, 3.0, 2.0, 1.0], 1), 10.0);
+        assert_eq!(sweep_wall_time(&[4.0, 3.0, 2.0, 1.0], 8), 4.0);
+        assert_eq!(sweep_wall_time(&[], 2), 0.0);
+    }
+
+    #[test]
+    fn wall_times_are_given_in_seconds_minutes_or_hours() {
+        use super::wall_time;
+        assert_eq!(wall_time(0.2404), "240.4 ms");
+        assert_eq!(wall_time(119.0), "119 s");
+        assert_eq!(wall_time(3492.0), "58 min");
+        assert_eq!(wall_time(14250.0), "4.0 h");
     }
 }

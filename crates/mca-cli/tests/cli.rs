@@ -1134,3 +1134,97 @@ fn a_sweep_of_a_small_specimen_runs_on_one_thread() {
     );
     assert_eq!(summary(&out.join("rate_1e2_per_s"))["threads"], 1);
 }
+
+/// `mca check` of a sweep gives each distinct run's steps, to the estimated
+/// failure strain and at most, and the sweep's element-steps as their
+/// sums. The runs of `mca sweep` then take no more steps than that, and
+/// reach the estimated failure strain at the step given: after the ramp
+/// of the platen speed, and within it (a ramp of 20 us).
+#[test]
+fn check_gives_the_steps_of_each_run_of_a_sweep_and_the_runs_keep_to_them() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ramped = tmp.path().join("ramped.toml");
+    let text = std::fs::read_to_string(root().join(SWEEP)).unwrap();
+    std::fs::write(
+        &ramped,
+        text.replace("[test]\n", "[test]\nramp = \"20 us\"\n"),
+    )
+    .unwrap();
+    for (k, file) in [SWEEP, ramped.to_str().unwrap()].into_iter().enumerate() {
+        let out = tmp.path().join(format!("sweep{k}"));
+        check_and_sweep(file, &out);
+    }
+}
+
+fn check_and_sweep(file: &str, out: &Path) {
+    let o = mca_ok(&["check", file]);
+    let text = String::from_utf8_lossy(&o.stdout).into_owned();
+    let after = |prefix: &str, end: char| -> f64 {
+        let at = text
+            .find(prefix)
+            .unwrap_or_else(|| panic!("{prefix:?} in\n{text}"));
+        let rest = &text[at + prefix.len()..];
+        rest[..rest.find(end).unwrap()].parse().unwrap()
+    };
+    let elements = after("elements: ", '\n');
+    let strain = after("estimated failure strain ", ',');
+    // (directory, steps to the estimated failure strain, at most).
+    let mut runs = Vec::new();
+    for (rate, dir) in [
+        ("0.01 1/s", "rate_1e-2_per_s"),
+        ("100 1/s", "rate_1e2_per_s"),
+    ] {
+        let line = (text.lines())
+            .find(|l| l.starts_with(&format!("run at {rate}: ")))
+            .unwrap_or_else(|| panic!("{rate} in\n{text}"));
+        let words: Vec<&str> = line.split_whitespace().collect();
+        assert_eq!(words[5..9], ["steps", "to", "the", "estimated"], "{line}");
+        assert!(line.ends_with(" at most"), "{line}");
+        let failure: u64 = words[4].parse().unwrap();
+        let at_most: u64 = words[words.len() - 3].parse().unwrap();
+        assert!(failure < at_most, "{line}");
+        runs.push((dir, failure, at_most));
+    }
+    let sum = |f: fn(&(&str, u64, u64)) -> u64| elements * runs.iter().map(f).sum::<u64>() as f64;
+    let want = format!(
+        "sweep: 2 rates (2 distinct runs), 2 at a time on 1 thread(s) each: {:.3e} element-steps to the estimated failure strains, {:.3e} at most; about ",
+        sum(|r| r.1),
+        sum(|r| r.2)
+    );
+    assert!(
+        text.lines().any(|l| l.starts_with(&want)),
+        "{want:?} in\n{text}"
+    );
+
+    mca_ok(&["sweep", file, "--out", out.to_str().unwrap()]);
+    let mut reached = 0;
+    for (dir, failure, at_most) in runs {
+        let s = summary(&out.join(dir));
+        let steps = s["n_steps"].as_u64().unwrap();
+        assert!(steps <= at_most, "{dir}: {steps} steps, at most {at_most}");
+        if steps <= failure {
+            // It failed before the estimated failure strain.
+            continue;
+        }
+        // The axial strain at the time of that step, between history rows.
+        let t = failure as f64 * s["time_step_s"].as_f64().unwrap();
+        let csv = std::fs::read_to_string(out.join(dir).join("history.csv")).unwrap();
+        let rows: Vec<[f64; 2]> = (csv.lines().skip(1))
+            .map(|l| {
+                let v: Vec<f64> = l.split(',').take(3).map(|x| x.parse().unwrap()).collect();
+                [v[0], v[2]]
+            })
+            .collect();
+        let k = rows.iter().position(|r| r[0] >= t).unwrap();
+        let ([t0, e0], [t1, e1]) = (rows[k - 1], rows[k]);
+        let at = e0 + (e1 - e0) * (t - t0) / (t1 - t0);
+        // 5.00e-4 as printed, and within one step of it.
+        assert!(
+            (at.abs() / strain - 1.0).abs() < 0.01,
+            "{file} {dir}: strain {at:e} at step {failure}, estimated failure strain {strain:e}"
+        );
+        reached += 1;
+    }
+    // The fast run fails later than the quasi-static estimate (its DIF).
+    assert!(reached >= 1, "{file}");
+}
