@@ -84,8 +84,9 @@ enum Command {
     Check {
         /// Scenario file (TOML).
         scenario: PathBuf,
-        /// Also say how these rates of a `[test]` would run (comma-separated,
-        /// 1/s) [default: the scenario's test.rates].
+        /// Also say how these rates of a `[test]` would run, and what a
+        /// sweep of them costs (comma-separated, 1/s) [default: the
+        /// scenario's test.rates].
         #[arg(long)]
         rates: Option<String>,
         /// For an SHPB `[test]`: say what these striker velocities give
