@@ -855,11 +855,20 @@ fn check(
     };
     let (text, name) =
         mca_io::build::read_scenario(scenario).map_err(|e| bad_input(e.to_string()))?;
-    // The runs of a sweep have one specimen: it is built once.
+    // The runs of a sweep have one specimen: it is built once, and kept
+    // for the check of each run if the check covers several rates.
+    let sweeps = rates
+        .as_ref()
+        .map_or_else(|| mca_io::build::listed_rates(&text), Vec::len)
+        > 1;
     let specimens = mca_io::build::Specimens::default();
     let build = |options| {
-        mca_io::build::build_with_specimens(&text, &name, options, &specimens)
-            .map_err(|e| bad_input(e.to_string()))
+        if sweeps {
+            mca_io::build::build_with_specimens(&text, &name, options, &specimens)
+        } else {
+            mca_io::build::build_with(&text, &name, options)
+        }
+        .map_err(|e| bad_input(e.to_string()))
     };
     let built = build(options)?;
     if let Some(t) = &built.test {

@@ -1871,6 +1871,16 @@ pub fn build_file_with(path: &std::path::Path, options: Options) -> Result<Built
     build_with(&text, &name, options)
 }
 
+/// How many strain rates the `[test]` of a scenario's `text` lists
+/// (`test.rates`), read without building it (0 for none, or for text that
+/// does not parse: the build says why).
+pub fn listed_rates(text: &str) -> usize {
+    toml::from_str::<toml::Table>(text)
+        .ok()
+        .and_then(|t| Some(t.get("test")?.get("rates")?.as_array()?.len()))
+        .unwrap_or(0)
+}
+
 /// The text of the scenario file at `path`, and its name for messages.
 pub fn read_scenario(path: &std::path::Path) -> Result<(String, String), ScenarioError> {
     let name = path.display().to_string();

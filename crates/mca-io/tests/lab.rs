@@ -444,3 +444,17 @@ fn builds_at_several_rates_build_their_specimen_once() {
     assert!(key(&moved) == key(&build(&other, 100.0, None)));
     assert_ne!(moved.plan.sim.elements.pos, fast.plan.sim.elements.pos);
 }
+
+/// `mca check` keeps the specimen for the runs of a sweep only when the
+/// scenario lists several rates: it reads the list without a build.
+#[test]
+fn the_rates_a_test_lists_are_read_without_a_build() {
+    use mca_io::build::listed_rates;
+    let read = |file: &str| std::fs::read_to_string(format!("../../{file}")).unwrap();
+    assert_eq!(listed_rates(&read("tests/scenarios/tension-sweep.toml")), 2);
+    assert_eq!(listed_rates(&read("examples/sandstone-sweep.toml")), 7);
+    // No list, no [test], text that is not a scenario.
+    assert_eq!(listed_rates("[test]\nkind = \"uniaxial-compression\"\n"), 0);
+    assert_eq!(listed_rates(&read("examples/elastic-wave.toml")), 0);
+    assert_eq!(listed_rates("[test\nrates = [1, 2]"), 0);
+}
