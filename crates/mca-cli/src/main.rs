@@ -190,6 +190,7 @@ static STOP: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(
 const INTERRUPTED: u8 = 130;
 
 fn main() -> ExitCode {
+    one_malloc_arena();
     let cli = Cli::parse();
     // Runs catch SIGINT and SIGTERM to checkpoint and stop (a second signal
     // while the checkpoint is written is ignored: the handler only sets the
@@ -461,6 +462,22 @@ fn execute_and_report(
         print_timings(&r.timings, r.elements);
     }
     Ok(())
+}
+
+/// Have every thread allocate from one malloc arena (glibc's malloc gives
+/// each thread its own). The build of a specimen runs on rayon's workers
+/// and the run on the threads of its own pool, so the memory the build
+/// freed stayed in the workers' arenas beside the run's: a 10⁶-element
+/// run's peak was 4.5% higher (BENCHMARKS.md, "Memory"). The step does not
+/// allocate, so the threads do not wait on the arena's lock there. Before
+/// any thread starts.
+fn one_malloc_arena() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only sets a parameter of malloc; no other thread
+    // exists yet.
+    unsafe {
+        libc::mallopt(libc::M_ARENA_MAX, 1);
+    }
 }
 
 /// Whether `--timings` was given.
