@@ -468,9 +468,9 @@ fn execute_and_report(
 /// each thread its own). The build of a specimen runs on rayon's workers
 /// and the run on the threads of its own pool, so the memory the build
 /// freed stayed in the workers' arenas beside the run's: a 10⁶-element
-/// run's peak was 4.5% higher (BENCHMARKS.md, "Memory"). The step does not
-/// allocate, so the threads do not wait on the arena's lock there. Before
-/// any thread starts.
+/// run's peak was 4.5% higher (BENCHMARKS.md, "Memory"). The step
+/// allocates only a few small vectors, so its threads seldom wait on the
+/// arena's lock. Before any thread starts.
 fn one_malloc_arena() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     // SAFETY: mallopt only sets a parameter of malloc; no other thread
