@@ -658,6 +658,14 @@ impl Swept {
             Swept::Velocities => "striker velocity",
         }
     }
+
+    /// [`Swept::what`], several of them.
+    fn what_plural(self) -> &'static str {
+        match self {
+            Swept::Rates => "rates",
+            Swept::Velocities => "striker velocities",
+        }
+    }
 }
 
 /// The message for a rate flag given to an SHPB test, or a velocity flag
@@ -1507,9 +1515,9 @@ fn sweep_runs(
         eprintln!("{note}");
     }
     eprintln!(
-        "sweep of {} {}s ({} distinct runs), {} at a time on {} thread(s) each; results in {}",
+        "sweep of {} {} ({} distinct runs), {} at a time on {} thread(s) each; results in {}",
         rates.len(),
-        swept.what(),
+        swept.what_plural(),
         unique.len(),
         jobs,
         threads,

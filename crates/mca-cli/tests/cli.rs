@@ -1018,7 +1018,12 @@ fn shpb_sweeps_take_striker_velocities_and_refuse_rates() {
     refused(SHPB, "--velocities", "4,-1", "--velocities: \"-1\" is not positive: every striker velocity must be a positive speed in m/s");
     assert!(!out.exists());
     // The scenario's velocities, 4 and 8 m/s.
-    mca_ok(&["sweep", SHPB, "--out", out.to_str().unwrap(), "--jobs", "2"]);
+    let o = mca_ok(&["sweep", SHPB, "--out", out.to_str().unwrap(), "--jobs", "2"]);
+    assert!(
+        stderr(&o).contains("sweep of 2 striker velocities (2 distinct runs), 2 at a time"),
+        "{}",
+        stderr(&o)
+    );
     let csv = std::fs::read_to_string(out.join("dif.csv")).unwrap();
     let lines: Vec<&str> = csv.lines().collect();
     assert_eq!(
