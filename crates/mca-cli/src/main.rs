@@ -659,6 +659,29 @@ impl Swept {
         }
     }
 
+    /// What determines the run of value `v` besides the scenario: runs of
+    /// equal keys are the same simulation.
+    fn run_key(self, test: &mca_io::protocol::TestSetup, v: f64) -> String {
+        match self {
+            Swept::Rates => test.run_key(v),
+            Swept::Velocities => format!("v{:x}", v.to_bits()),
+        }
+    }
+
+    /// The build options of value `v`, the other options as `options`.
+    fn options(self, v: f64, options: mca_io::build::Options) -> mca_io::build::Options {
+        match self {
+            Swept::Rates => mca_io::build::Options {
+                strain_rate: Some(v),
+                ..options
+            },
+            Swept::Velocities => mca_io::build::Options {
+                striker_velocity: Some(v),
+                ..options
+            },
+        }
+    }
+
     /// [`Swept::what`], several of them.
     fn what_plural(self) -> &'static str {
         match self {
@@ -881,10 +904,10 @@ fn check(
     let (text, name) =
         mca_io::build::read_scenario(scenario).map_err(|e| bad_input(e.to_string()))?;
     // The runs of a sweep have one specimen: it is built once, and kept
-    // for the check of each run if the check covers several rates.
-    let sweeps = rates
-        .as_ref()
-        .map_or_else(|| mca_io::build::listed_rates(&text), Vec::len)
+    // for the check of each run if the check covers several rates or
+    // velocities.
+    let sweeps = (rates.as_ref().or(velocities.as_ref()))
+        .map_or_else(|| mca_io::build::listed_values(&text), Vec::len)
         > 1;
     let specimens = mca_io::build::Specimens::default();
     let build = |options| {
@@ -899,8 +922,8 @@ fn check(
     if let Some(t) = &built.test {
         refuse_flags(t.params.kind, rates.is_some(), velocities.is_some())?;
     }
-    // The rates of a sweep, when the check covers several.
-    let mut sweep_rates = None;
+    // The rates or velocities of a sweep, when the check covers several.
+    let mut swept = None;
     let p = &built.plan;
     let sim = &p.sim;
     let n = sim.elements.len() as f64;
@@ -971,7 +994,8 @@ fn check(
         );
     }
     if let Some(t) = built.test.as_ref().filter(|t| t.shpb.is_some()) {
-        check_shpb(t, velocities);
+        let list = check_shpb(t, velocities);
+        swept = Some((Swept::Velocities, list)).filter(|(_, l)| l.len() > 1);
     } else if let Some(t) = &built.test {
         let pr = &t.params;
         println!(
@@ -1016,7 +1040,7 @@ fn check(
                 println!("{line}");
             }
         }
-        sweep_rates = Some(list).filter(|l| l.len() > 1);
+        swept = Some((Swept::Rates, list)).filter(|(_, l)| l.len() > 1);
         for n in &t.notes {
             if !n.contains("too slow to simulate") && !n.starts_with("warning") {
                 println!("note: {n}");
@@ -1052,15 +1076,10 @@ fn check(
             time(element_steps)
         ),
     }
-    if let (Some(list), Some(test)) = (sweep_rates, &test) {
-        let runs = |rate: f64| {
-            build(mca_io::build::Options {
-                strain_rate: Some(rate),
-                ..options
-            })
-        };
+    if let (Some((swept, list)), Some(test)) = (swept, &test) {
+        let runs = |v: f64| build(swept.options(v, options));
         check_sweep(
-            &list,
+            (swept, &list),
             test,
             &runs,
             &size,
@@ -1101,22 +1120,24 @@ fn throughput(sim: &mut mca_core::sim::Simulation, threads: usize) -> Result<(f6
     Ok(((steps as f64 * n) / elapsed.max(1e-9), steps))
 }
 
-/// What `mca check` says of a sweep of `rates`: the steps of each distinct
-/// run (built by `runs`), and the element-steps and wall time of all of
-/// them as `mca sweep` would run them, with the throughput of `probe` on a
-/// run's threads (`measured` is the rate already measured, on its
-/// threads).
+/// What `mca check` says of a sweep of `values` (rates or velocities): the
+/// steps of each distinct run (built by `runs`), and the element-steps and
+/// wall time of all of them as `mca sweep` would run them, with the
+/// throughput of `probe` on a run's threads (`measured` is the rate
+/// already measured, on its threads).
 fn check_sweep(
-    rates: &[f64],
+    (swept, rates): (Swept, &[f64]),
     test: &mca_io::protocol::TestSetup,
     runs: &dyn Fn(f64) -> Result<mca_io::build::Built, Fail>,
     size: &RunSize,
     probe: &mut mca_core::sim::Simulation,
     measured: (usize, f64),
 ) -> Result<(), Fail> {
-    let keys: Vec<String> = rates.iter().map(|r| test.run_key(*r)).collect();
+    let keys: Vec<String> = rates.iter().map(|r| swept.run_key(test, *r)).collect();
     let same_as = same_runs(&keys);
-    let stops = test.params.stop_drop > 0.0;
+    // An SHPB run lasts its time; a test at a rate stops at the post-peak
+    // drop unless its stop_drop is 0.
+    let stops = swept == Swept::Rates && test.params.stop_drop > 0.0;
     // (element-steps to the estimated failure strain, at most) of each run.
     let mut cost = Vec::new();
     for (k, &rate) in rates.iter().enumerate() {
@@ -1133,16 +1154,18 @@ fn check_sweep(
         };
         let copies: Vec<String> = (0..rates.len())
             .filter(|&c| same_as[c] == Some(k))
-            .map(|c| format_quantity(rates[c], Dim::Rate))
+            .map(|c| format_quantity(rates[c], swept.dim()))
             .collect();
-        let steps = if stops {
-            format!("{failure} steps to the estimated failure strain, {at_most} at most")
-        } else {
-            format!("{at_most} steps (stop_drop = 0: to the strain limit)")
+        let steps = match swept {
+            _ if stops => {
+                format!("{failure} steps to the estimated failure strain, {at_most} at most")
+            }
+            Swept::Rates => format!("{at_most} steps (stop_drop = 0: to the strain limit)"),
+            Swept::Velocities => format!("{at_most} steps"),
         };
         println!(
             "run at {}{}: {steps}",
-            format_quantity(rate, Dim::Rate),
+            format_quantity(rate, swept.dim()),
             if copies.is_empty() {
                 String::new()
             } else {
@@ -1179,8 +1202,9 @@ fn check_sweep(
         format!("{at_most:.3e} element-steps, about {}", wall(|c| c.1))
     };
     println!(
-        "sweep: {} rates ({} distinct runs), {} at a time on {} thread(s) each: {total} ({rate:.2e} element-steps/s a run)",
+        "sweep: {} {} ({} distinct runs), {} at a time on {} thread(s) each: {total} ({rate:.2e} element-steps/s a run)",
         rates.len(),
+        swept.what_plural(),
         cost.len(),
         layout.jobs,
         layout.threads,
@@ -1190,8 +1214,12 @@ fn check_sweep(
 
 /// What `mca check` says of an SHPB test: the bars, the pulse, the
 /// specimen between them, the coupling and the run's window.
-fn check_shpb(t: &mca_io::protocol::TestSetup, velocities: Option<Vec<f64>>) {
-    let Some(r) = &t.shpb else { return };
+/// What `mca check` says of an SHPB test, and the striker velocities it
+/// said it of.
+fn check_shpb(t: &mca_io::protocol::TestSetup, velocities: Option<Vec<f64>>) -> Vec<f64> {
+    let Some(r) = &t.shpb else {
+        return Vec::new();
+    };
     let s = &r.setup.shpb;
     let q = format_quantity;
     for (name, b) in [("incident", &s.incident), ("transmitted", &s.transmitted)] {
@@ -1244,7 +1272,7 @@ fn check_shpb(t: &mca_io::protocol::TestSetup, velocities: Option<Vec<f64>>) {
             .map(|p| p.velocities.clone())
             .unwrap_or_default()
     });
-    for v in list {
+    for &v in &list {
         for line in t.describe_velocity(v) {
             println!("{line}");
         }
@@ -1252,6 +1280,7 @@ fn check_shpb(t: &mca_io::protocol::TestSetup, velocities: Option<Vec<f64>>) {
     for n in &t.notes {
         println!("note: {n}");
     }
+    list
 }
 
 /// One rate of a sweep, once run.
@@ -1497,13 +1526,7 @@ fn sweep_runs(
     // quasi-static rate with the same kept or floored times) are run once
     // and their results copied. Each run is built when it starts (from the
     // specimen built once), so that only the runs in progress are in memory.
-    let keys: Vec<String> = rates
-        .iter()
-        .map(|r| match swept {
-            Swept::Rates => test.run_key(*r),
-            Swept::Velocities => format!("v{:x}", r.to_bits()),
-        })
-        .collect();
+    let keys: Vec<String> = rates.iter().map(|r| swept.run_key(test, *r)).collect();
     let same_as = same_runs(&keys);
     let unique: Vec<usize> = (0..rates.len()).filter(|&k| same_as[k].is_none()).collect();
     let Layout {

@@ -1191,8 +1191,10 @@ fn check_and_sweep(file: &str, out: &Path) {
         runs.push((dir, failure, at_most));
     }
     let sum = |f: fn(&(&str, u64, u64)) -> u64| elements * runs.iter().map(f).sum::<u64>() as f64;
+    // As many at a time as cores, at most the two runs.
+    let jobs = std::thread::available_parallelism().map_or(1, |n| n.get().min(2));
     let want = format!(
-        "sweep: 2 rates (2 distinct runs), 2 at a time on 1 thread(s) each: {:.3e} element-steps to the estimated failure strains, {:.3e} at most; about ",
+        "sweep: 2 rates (2 distinct runs), {jobs} at a time on 1 thread(s) each: {:.3e} element-steps to the estimated failure strains, {:.3e} at most; about ",
         sum(|r| r.1),
         sum(|r| r.2)
     );
@@ -1232,4 +1234,34 @@ fn check_and_sweep(file: &str, out: &Path) {
     }
     // The fast run fails later than the quasi-static estimate (its DIF).
     assert!(reached >= 1, "{file}");
+}
+
+/// `mca check` of an SHPB test's striker velocities gives each run's
+/// steps, those of a check of that velocity alone, and the sweep's
+/// element-steps as their sum.
+#[test]
+fn check_gives_the_steps_of_each_run_of_an_shpb_sweep() {
+    let stdout = |args: &[&str]| String::from_utf8_lossy(&mca_ok(args).stdout).into_owned();
+    let number = |text: &str, prefix: &str, end: &str| -> f64 {
+        let at = text
+            .find(prefix)
+            .unwrap_or_else(|| panic!("{prefix:?} in\n{text}"));
+        let rest = &text[at + prefix.len()..];
+        rest[..rest.find(end).unwrap()].parse().unwrap()
+    };
+    let text = stdout(&["check", SHPB]);
+    let elements = number(&text, "elements: ", "\n");
+    let mut sum = 0.0;
+    for v in ["4", "8"] {
+        let steps = number(&text, &format!("\nrun at {v} m/s: "), " steps\n");
+        let alone = stdout(&["check", SHPB, "--velocities", v]);
+        assert_eq!(number(&alone, "\nsteps: ", "\n"), steps, "{v} m/s");
+        assert!(!alone.contains("\nsweep: "), "{alone}");
+        sum += elements * steps;
+    }
+    let jobs = std::thread::available_parallelism().map_or(1, |n| n.get().min(2));
+    let want = format!(
+        "\nsweep: 2 striker velocities (2 distinct runs), {jobs} at a time on 1 thread(s) each: {sum:.3e} element-steps, about "
+    );
+    assert!(text.contains(&want), "{want:?} in\n{text}");
 }

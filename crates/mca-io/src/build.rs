@@ -1871,14 +1871,16 @@ pub fn build_file_with(path: &std::path::Path, options: Options) -> Result<Built
     build_with(&text, &name, options)
 }
 
-/// How many strain rates the `[test]` of a scenario's `text` lists
-/// (`test.rates`), read without building it (0 for none, or for text that
-/// does not parse: the build says why).
-pub fn listed_rates(text: &str) -> usize {
-    toml::from_str::<toml::Table>(text)
-        .ok()
-        .and_then(|t| Some(t.get("test")?.get("rates")?.as_array()?.len()))
-        .unwrap_or(0)
+/// How many strain rates or striker velocities the `[test]` of a
+/// scenario's `text` lists (`test.rates`, `test.velocities`; the longer
+/// list), read without building it (0 for none, or for text that does not
+/// parse: the build says why).
+pub fn listed_values(text: &str) -> usize {
+    let Ok(t) = toml::from_str::<toml::Table>(text) else {
+        return 0;
+    };
+    let len = |key: &str| Some(t.get("test")?.get(key)?.as_array()?.len());
+    len("rates").max(len("velocities")).unwrap_or(0)
 }
 
 /// The text of the scenario file at `path`, and its name for messages.

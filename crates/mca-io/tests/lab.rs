@@ -446,15 +446,24 @@ fn builds_at_several_rates_build_their_specimen_once() {
 }
 
 /// `mca check` keeps the specimen for the runs of a sweep only when the
-/// scenario lists several rates: it reads the list without a build.
+/// scenario lists several rates or velocities: it reads the list without a
+/// build.
 #[test]
-fn the_rates_a_test_lists_are_read_without_a_build() {
-    use mca_io::build::listed_rates;
+fn the_rates_or_velocities_a_test_lists_are_read_without_a_build() {
+    use mca_io::build::listed_values;
     let read = |file: &str| std::fs::read_to_string(format!("../../{file}")).unwrap();
-    assert_eq!(listed_rates(&read("tests/scenarios/tension-sweep.toml")), 2);
-    assert_eq!(listed_rates(&read("examples/sandstone-sweep.toml")), 7);
+    assert_eq!(
+        listed_values(&read("tests/scenarios/tension-sweep.toml")),
+        2
+    );
+    assert_eq!(listed_values(&read("examples/sandstone-sweep.toml")), 7);
     // No list, no [test], text that is not a scenario.
-    assert_eq!(listed_rates("[test]\nkind = \"uniaxial-compression\"\n"), 0);
-    assert_eq!(listed_rates(&read("examples/elastic-wave.toml")), 0);
-    assert_eq!(listed_rates("[test\nrates = [1, 2]"), 0);
+    assert_eq!(
+        listed_values("[test]\nkind = \"uniaxial-compression\"\n"),
+        0
+    );
+    assert_eq!(listed_values(&read("examples/elastic-wave.toml")), 0);
+    assert_eq!(listed_values("[test\nrates = [1, 2]"), 0);
+    // An SHPB test's striker velocities.
+    assert_eq!(listed_values(&read("examples/sandstone-shpb.toml")), 3);
 }
