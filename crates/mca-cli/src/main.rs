@@ -1313,22 +1313,13 @@ fn sweep(
     // Every run has the same specimen: it is built once.
     let specimens = mca_io::build::Specimens::default();
     let build = |value: Option<f64>, swept: Swept| {
-        let (strain_rate, striker_velocity) = match swept {
-            Swept::Rates => (value, None),
-            Swept::Velocities => (None, value),
+        let options = mca_io::build::Options {
+            resolution,
+            ..Default::default()
         };
-        mca_io::build::build_with_specimens(
-            &text,
-            &name,
-            mca_io::build::Options {
-                resolution,
-                strain_rate,
-                striker_velocity,
-                ..Default::default()
-            },
-            &specimens,
-        )
-        .map_err(|e| bad_input(e.to_string()))
+        let options = value.map_or(options, |v| swept.options(v, options));
+        mca_io::build::build_with_specimens(&text, &name, options, &specimens)
+            .map_err(|e| bad_input(e.to_string()))
     };
     // Validate once, at the first rate asked for.
     let first = build(rates.as_ref().map(|r| r[0]), Swept::Rates)?;
