@@ -1050,7 +1050,7 @@ fn check(
     // A standard test stops at the post-peak drop, if it has one, or at
     // its strain limit: the steps to the estimated failure strain as well.
     let to_failure = (built.test.as_ref())
-        .filter(|t| t.shpb.is_none() && t.params.stop_drop > 0.0)
+        .filter(|t| stops_at_drop(t))
         .map(|t| (steps_to_failure(t, sim.dt), t.params.stop_drop));
     let size = RunSize::of(&built, &specimens);
     let test = built.test;
@@ -1103,6 +1103,12 @@ fn wall_time(seconds: f64) -> String {
     }
 }
 
+/// Whether a test's run stops at its post-peak drop: an SHPB run lasts its
+/// set time, and a stop_drop of 0 runs to the strain limit.
+fn stops_at_drop(t: &mca_io::protocol::TestSetup) -> bool {
+    t.shpb.is_none() && t.params.stop_drop > 0.0
+}
+
 /// The steps of a test run to its estimated failure strain, with time step
 /// `dt`.
 fn steps_to_failure(t: &mca_io::protocol::TestSetup, dt: f64) -> u64 {
@@ -1135,9 +1141,7 @@ fn check_sweep(
 ) -> Result<(), Fail> {
     let keys: Vec<String> = rates.iter().map(|r| swept.run_key(test, *r)).collect();
     let same_as = same_runs(&keys);
-    // An SHPB run lasts its time; a test at a rate stops at the post-peak
-    // drop unless its stop_drop is 0.
-    let stops = swept == Swept::Rates && test.params.stop_drop > 0.0;
+    let stops = stops_at_drop(test);
     // (element-steps to the estimated failure strain, at most) of each run.
     let mut cost = Vec::new();
     for (k, &rate) in rates.iter().enumerate() {
