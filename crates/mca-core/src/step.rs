@@ -102,6 +102,9 @@ mod stage {
 pub struct StageTimers {
     /// Accumulated time per stage, in the order of [`STAGE_NAMES`].
     pub total: [Duration; STAGE_NAMES.len()],
+    /// The contact searches run (each when an element had moved more than
+    /// half the skin since the last).
+    pub searches: u64,
 }
 
 impl StageTimers {
@@ -188,6 +191,56 @@ pub struct Workspace {
     /// Whether the plastic return's runs go one after another, last first
     /// (tests: what one run takes from another then shows).
     return_backwards: bool,
+    /// The step's lists and per-chunk results, kept from step to step for
+    /// their room, so that a step allocates nothing once they have it
+    /// ([`Scratch`]).
+    scratch: Scratch,
+}
+
+/// What a step lists or sums by chunk, kept from step to step for its
+/// room: each stage overwrites what it uses.
+#[derive(Clone, Debug, Default)]
+struct Scratch {
+    /// Per chunk of pairs: the energies it books.
+    sums: Vec<[f64; 3]>,
+    /// Per material: its time of bond breaking (0 without kinetics).
+    t_break: Vec<f64>,
+    /// Per range of the gather's pair sweep: its window of pairs.
+    windows: Vec<(usize, usize)>,
+    /// Per material: what the fracture check takes from it.
+    frac: Vec<Option<Frac>>,
+    /// Per chunk of [`listed`]: its indices.
+    lists: Vec<Vec<usize>>,
+    /// Per chunk of pairs: the nucleations the fracture check finds.
+    found_by_chunk: Vec<Vec<Nucleation>>,
+    /// The yielded elements of the plastic return.
+    yielded: Vec<usize>,
+    /// The nucleations found in the step.
+    found: Vec<Nucleation>,
+    /// The breaking pairs whose time of bond breaking ran out in the step.
+    ending: Vec<usize>,
+    /// The elements of the pairs that changed in the step's fracture
+    /// stage, and their pairs.
+    touched: Vec<usize>,
+    near: Vec<usize>,
+    /// The stress, force, torque and bonded trace of the elements a
+    /// gather of some elements works out.
+    regathered: Vec<(Sym, DVec3, DVec3, f64)>,
+}
+
+/// A pair that nucleates a crack: its index, σ_eq, the mean stress of its
+/// pair tensor and the time of nucleation.
+type Nucleation = (usize, f64, f64, f64);
+
+/// What the fracture check takes from a material: ψ, σ_c, the material
+/// itself where it has an incubation time (its law), and for a constant one
+/// the step's slot clock.
+#[derive(Clone, Debug)]
+struct Frac {
+    psi: f64,
+    sc: f64,
+    law: Option<usize>,
+    clock: Option<incubation::StepClock>,
 }
 
 impl Workspace {
@@ -248,19 +301,26 @@ fn bonded_sum(incs: &[u32], state: &[PairState], w: &[f64], value: impl Fn(usize
 /// scanned by chunk in parallel, each chunk listing its own (most list
 /// none). A parallel filter over every index, which collects item by item,
 /// took as long as the fracture check itself for the breaking pairs.
-fn listed<T: Sync>(v: &[T], keep: impl Fn(usize, &T) -> bool + Sync) -> Vec<usize> {
-    let parts: Vec<Vec<usize>> = v
-        .par_chunks(MIN_LEN)
-        .enumerate()
-        .map(|(c, chunk)| {
-            let k0 = c * MIN_LEN;
+/// The chunks' lists (`parts`) and the indices (`out`) are overwritten, and
+/// keep their room for the next call.
+fn listed<T: Sync>(
+    v: &[T],
+    keep: impl Fn(usize, &T) -> bool + Sync,
+    parts: &mut Vec<Vec<usize>>,
+    out: &mut Vec<usize>,
+) {
+    parts.resize_with(v.len().div_ceil(MIN_LEN), Vec::new);
+    (v.par_chunks(MIN_LEN).zip(parts.par_iter_mut()).enumerate()).for_each(|(c, (chunk, list))| {
+        let k0 = c * MIN_LEN;
+        list.clear();
+        list.extend(
             (chunk.iter().enumerate())
                 .filter(|&(l, x)| keep(k0 + l, x))
-                .map(|(l, _)| k0 + l)
-                .collect()
-        })
-        .collect();
-    parts.concat()
+                .map(|(l, _)| k0 + l),
+        );
+    });
+    out.clear();
+    parts.iter().for_each(|list| out.extend_from_slice(list));
 }
 
 /// What the element gather and the pair sweep read: the incidence lists
@@ -472,6 +532,60 @@ impl<'a, T> Scattered<'a, T> {
         // SAFETY: the caller's promise.
         unsafe { std::slice::from_raw_parts(self.ptr, self.len) }
     }
+}
+
+/// The element arrays a range of the gather's pair sweep writes, from its
+/// first element on (`old` is empty in 3D).
+struct RangeOut<'a> {
+    st: &'a mut [Sym],
+    f: &'a mut [DVec3],
+    m: &'a mut [DVec3],
+    bt: &'a mut [f64],
+    old: &'a mut [(f64, f64)],
+}
+
+impl<'a> RangeOut<'a> {
+    /// The first `len` elements' slices, and the others'.
+    fn split_at(self, len: usize) -> (Self, Self) {
+        let (st, st2) = self.st.split_at_mut(len);
+        let (f, f2) = self.f.split_at_mut(len);
+        let (m, m2) = self.m.split_at_mut(len);
+        let (bt, bt2) = self.bt.split_at_mut(len);
+        let (old, old2) = self.old.split_at_mut(len.min(self.old.len()));
+        let first = RangeOut { st, f, m, bt, old };
+        let rest = RangeOut {
+            st: st2,
+            f: f2,
+            m: m2,
+            bt: bt2,
+            old: old2,
+        };
+        (first, rest)
+    }
+}
+
+/// `body(t, its slices)` for each range t of `ranges` in parallel, range t
+/// holding the elements bound(t)..bound(t + 1) of `out` (which starts at
+/// bound(ranges.start)): split in halves with `rayon::join`, so that no list
+/// of the ranges is allocated.
+fn in_ranges<'a>(
+    ranges: std::ops::Range<usize>,
+    bound: &(impl Fn(usize) -> usize + Sync),
+    out: RangeOut<'a>,
+    body: &(impl Fn(usize, RangeOut<'a>) + Sync),
+) {
+    if ranges.len() <= 1 {
+        if !ranges.is_empty() {
+            body(ranges.start, out);
+        }
+        return;
+    }
+    let mid = ranges.start + ranges.len() / 2;
+    let (a, b) = out.split_at(bound(mid) - bound(ranges.start));
+    rayon::join(
+        || in_ranges(ranges.start..mid, bound, a, body),
+        || in_ranges(mid..ranges.end, bound, b, body),
+    );
 }
 
 /// The element sums a range of the gather's pair sweep adds to: its
@@ -699,30 +813,31 @@ impl Simulation {
             // The energy a break releases includes what the other bonds of
             // the two elements lose with their many-body term, so it is
             // booked as the change of the whole elastic energy.
-            let found = self.fracture_candidates();
-            let ending = if self.breaking > 0 {
-                self.end_breaking()
-            } else {
-                Vec::new()
-            };
+            let mut found = std::mem::take(&mut self.ws.scratch.found);
+            self.fracture_candidates(&mut found);
+            let mut ending = std::mem::take(&mut self.ws.scratch.ending);
+            ending.clear();
+            if self.breaking > 0 {
+                self.end_breaking(&mut ending);
+            }
             if !found.is_empty() || !ending.is_empty() {
                 // Only the two elements of a changed pair gather anything
                 // new, and only their pairs' energies change.
-                let mut touched: Vec<usize> = ending
-                    .iter()
-                    .copied()
-                    .chain(found.iter().map(|f| f.0))
-                    .flat_map(|k| [self.pairs.i[k] as usize, self.pairs.j[k] as usize])
-                    .collect();
+                let mut touched = std::mem::take(&mut self.ws.scratch.touched);
+                let mut near = std::mem::take(&mut self.ws.scratch.near);
+                touched.clear();
+                touched.extend(
+                    (ending.iter().copied().chain(found.iter().map(|f| f.0)))
+                        .flat_map(|k| [self.pairs.i[k] as usize, self.pairs.j[k] as usize]),
+                );
                 touched.sort_unstable();
                 touched.dedup();
-                let near = self.pairs_of(&touched);
-                let consts = self.constants();
+                self.pairs_of(&touched, &mut near);
                 let energy = |s: &Simulation| -> f64 {
-                    near.iter().map(|&k| s.pair_energy(k, &consts)).sum()
+                    near.iter().map(|&k| s.pair_energy(k, &s.ws.consts)).sum()
                 };
                 let before = energy(self);
-                for k in ending {
+                for &k in &ending {
                     self.make_contact(k);
                     self.breaking -= 1;
                 }
@@ -730,10 +845,12 @@ impl Simulation {
                     .iter()
                     .filter(|f| self.breaking_time(f.0) > 0.0)
                     .count() as u64;
-                self.break_pairs(found);
+                self.break_pairs(&found);
                 self.gather_stress_force(Gather::Only(&touched));
                 self.energy.fracture += before - energy(self);
+                (self.ws.scratch.touched, self.ws.scratch.near) = (touched, near);
             }
+            (self.ws.scratch.found, self.ws.scratch.ending) = (found, ending);
         }
         self.ws.timers.add(stage::FRACTURE, &mut clock);
         if !self.loads.is_empty() {
@@ -891,6 +1008,7 @@ impl Simulation {
         if !moved || e.pos.par_iter().any(|x| !x.is_finite()) {
             return;
         }
+        self.ws.timers.searches += 1;
         let found = self.search_pairs();
         // The existing pair of each found one (the search reports i < j),
         // looked up in the incidence list of i: a pair whose other end, seen
@@ -1017,34 +1135,35 @@ impl Simulation {
             area: &p.area[k0..],
         };
         let book = ws.has_plasticity;
-        let booked: Vec<f64> = (
+        let booked = &mut ws.scratch.sums;
+        booked.resize(p.len().div_ceil(CHUNK), [0.0; 3]);
+        (
             p.tau_i.par_chunks_mut(CHUNK),
             p.tau_j.par_chunks_mut(CHUNK),
             p.rvec.par_chunks_mut(CHUNK),
             ws.dr.par_chunks_mut(CHUNK),
             ws.r.par_chunks_mut(CHUNK),
+            booked.par_iter_mut(),
         )
             .into_par_iter()
             .with_min_len(MIN_CHUNKS)
             .enumerate()
-            .map(|(c, (tau_i, tau_j, rvec, dr, r))| {
-                let mut de = 0.0;
+            .for_each(|(c, (tau_i, tau_j, rvec, dr, r, de))| {
+                de[0] = 0.0;
                 let out = kernels::KinematicsOut {
                     tau_i,
                     tau_j,
                     rvec,
                     dr,
                     r,
-                    de: book.then_some(&mut de),
+                    de: book.then_some(&mut de[0]),
                 };
                 kernels::pair_kinematics(&inp(c * CHUNK), out);
-                de
-            })
-            .collect();
+            });
         // Sides left unequal by a one-sided plastic correction are pulled
         // together by the tangential split: plastic work.
         if book {
-            self.energy.plastic += booked.iter().sum::<f64>();
+            self.energy.plastic += booked.iter().map(|de| de[0]).sum::<f64>();
         }
     }
 
@@ -1138,25 +1257,16 @@ impl Simulation {
             &self.elements.bond_trace,
             self.dimension == Dimension::PlaneStrain,
         );
-        let nus: Vec<f64> = self.ws.consts.iter().map(|c| c.nu).collect();
-        let t_break: Vec<f64> = self
-            .materials
-            .iter()
-            .map(|m| {
-                m.kinetics
-                    .as_ref()
-                    .map(|k| k.breaking_time.time(1.0))
-                    .unwrap_or(0.0)
-            })
-            .collect();
+        let mut scratch = std::mem::take(&mut self.ws.scratch);
+        scratch.t_break.clear();
+        scratch.t_break.extend(self.materials.iter().map(|m| {
+            m.kinetics
+                .as_ref()
+                .map(|k| k.breaking_time.time(1.0))
+                .unwrap_or(0.0)
+        }));
+        let t_break = &scratch.t_break[..];
         let t_end = self.time + self.dt;
-        let bond_mean = |k: usize| {
-            if plane {
-                (1.0 + nus[mat[k] as usize]) * bt[k] / 3.0
-            } else {
-                bt[k] / 3.0
-            }
-        };
         // Only a one-sided plastic correction leaves the sides unequal.
         let mut bond_means = std::mem::take(&mut self.ws.bond_means);
         if self.ws.has_plasticity {
@@ -1164,24 +1274,34 @@ impl Simulation {
         }
         let bond_means_in = self.ws.has_plasticity.then_some(&bond_means[..]);
         let p = &mut self.pairs;
-        let ws = &mut self.ws;
+        let ws = &self.ws;
         let (dr, dm, r, consts) = (&ws.dr, &ws.dm, &ws.r, &ws.consts);
+        let bond_mean = |k: usize| {
+            if plane {
+                (1.0 + consts[mat[k] as usize].nu) * bt[k] / 3.0
+            } else {
+                bt[k] / 3.0
+            }
+        };
         let (pi, pj, qi, qj, state, area) = (&p.i, &p.j, &p.q_i, &p.q_j, &p.state, &p.area);
         let (p_t0, p_s0, p_tau0) = (&p.break_t0, &p.break_s0, &p.break_tau0);
         // The energies the chunks book: plastic (the pulling together of
         // unequal sides, only with plasticity), friction and the K3 cap (0
         // where no contact or breaking pair acts).
         let book_plastic = ws.has_plasticity;
-        let booked: Vec<[f64; 3]> = (
+        let booked = &mut scratch.sums;
+        booked.resize(state.len().div_ceil(CHUNK), [0.0; 3]);
+        (
             p.sigma_i.par_chunks_mut(CHUNK),
             p.sigma_j.par_chunks_mut(CHUNK),
             p.tau_i.par_chunks_mut(CHUNK),
             p.tau_j.par_chunks_mut(CHUNK),
+            booked.par_iter_mut(),
         )
             .into_par_iter()
             .with_min_len(MIN_CHUNKS)
             .enumerate()
-            .map(|(c, (si, sj, taui, tauj))| {
+            .for_each(|(c, (si, sj, taui, tauj, booked))| {
                 let k0 = c * CHUNK;
                 let len = si.len();
                 // Every pair's split as a bond (vectorized), then the law of
@@ -1307,14 +1427,13 @@ impl Simulation {
                 } else {
                     0.0
                 };
-                [plastic, friction, cap]
-            })
-            .collect();
-        self.ws.bond_means = bond_means;
+                *booked = [plastic, friction, cap];
+            });
         let total = |e: usize| booked.iter().map(|b| b[e]).sum::<f64>();
         self.energy.plastic += total(0);
         self.energy.friction += total(1);
         self.energy.fracture += total(2);
+        (self.ws.bond_means, self.ws.scratch) = (bond_means, scratch);
     }
 
     /// Stage 8: Love stresses, forces and torques; σ_zz in plane strain.
@@ -1329,6 +1448,7 @@ impl Simulation {
             Gather::Only(only) => (false, Some(only)),
         };
         let plane = self.dimension == Dimension::PlaneStrain;
+        let mut new = std::mem::take(&mut self.ws.scratch.regathered);
         let ws = &self.ws;
         let inp = gather_in(ws, &self.pairs);
         let consts = &ws.consts[..];
@@ -1354,16 +1474,15 @@ impl Simulation {
                 .enumerate()
                 .for_each(|(k, (st, f, m, bt))| (*st, *f, *m, *bt) = one(k, st)),
             Some(ks) => {
-                let new: Vec<_> = ks
-                    .par_iter()
-                    .with_min_len(MIN_LEN)
-                    .map(|&k| one(k, &e.stress[k]))
-                    .collect();
-                for (&k, new) in ks.iter().zip(new) {
+                new.resize(ks.len(), Default::default());
+                (new.par_iter_mut().zip(ks).with_min_len(MIN_LEN))
+                    .for_each(|(new, &k)| *new = one(k, &e.stress[k]));
+                for (&k, &new) in ks.iter().zip(&new) {
                     (e.stress[k], e.force[k], e.torque[k], e.bond_trace[k]) = new;
                 }
             }
         }
+        self.ws.scratch.regathered = new;
     }
 
     /// The step's gather (stage 8, [`Gather::Step`]) as a sweep over the
@@ -1391,54 +1510,54 @@ impl Simulation {
         };
         let mut tails = std::mem::take(&mut self.ws.tails);
         let mut plane_old = std::mem::take(&mut self.ws.plane_old);
+        let mut windows = std::mem::take(&mut self.ws.scratch.windows);
         let ws = &self.ws;
         let (start, inc) = (&ws.inc_start[..], &ws.inc[..]);
-        let bounds: Vec<usize> = (0..=parts).map(|t| n * t / parts).collect();
+        // Range t's elements are bound(t)..bound(t + 1).
+        let bound = |t: usize| n * t / parts;
         // The window of pairs below `tail` that each range's incidence
-        // lists span, and the pairs swept in all.
-        let windows_below = |tail: usize| -> (Vec<(usize, usize)>, usize) {
-            let windows: Vec<(usize, usize)> = (0..parts)
-                .into_par_iter()
-                .map(|t| {
-                    (bounds[t]..bounds[t + 1]).fold((usize::MAX, 0), |(lo, hi), k| {
-                        let list = &inc[start[k] as usize..start[k + 1] as usize];
-                        let below = if tail < np {
-                            list.partition_point(|&c| ((c >> 1) as usize) < tail)
-                        } else {
-                            list.len()
-                        };
-                        if below == 0 {
-                            return (lo, hi);
-                        }
-                        let first = (list[0] >> 1) as usize;
-                        let last = (list[below - 1] >> 1) as usize;
-                        (lo.min(first), hi.max(last + 1))
-                    })
+        // lists span, into `windows`; returns the pairs swept in all.
+        let windows_below = |tail: usize, windows: &mut Vec<(usize, usize)>| -> usize {
+            windows.resize(parts, (0, 0));
+            (windows.par_iter_mut().enumerate()).for_each(|(t, window)| {
+                *window = (bound(t)..bound(t + 1)).fold((usize::MAX, 0), |(lo, hi), k| {
+                    let list = &inc[start[k] as usize..start[k + 1] as usize];
+                    let below = if tail < np {
+                        list.partition_point(|&c| ((c >> 1) as usize) < tail)
+                    } else {
+                        list.len()
+                    };
+                    if below == 0 {
+                        return (lo, hi);
+                    }
+                    let first = (list[0] >> 1) as usize;
+                    let last = (list[below - 1] >> 1) as usize;
+                    (lo.min(first), hi.max(last + 1))
                 })
-                .collect();
-            let swept = windows.iter().map(|&(lo, hi)| hi.saturating_sub(lo)).sum();
-            (windows, swept)
+            });
+            windows.iter().map(|&(lo, hi)| hi.saturating_sub(lo)).sum()
         };
         let forced = ws.sweep_parts.is_some();
         let pays = |swept: usize| parts == 1 || forced || swept <= np + np / 4;
         tails.resize_with(parts, Vec::new);
         tails.iter_mut().for_each(Vec::clear);
         // One range's window is all the pairs: each is some element's.
-        let (mut windows, swept) = if parts == 1 {
-            (vec![(0, np)], np)
+        let swept = if parts == 1 {
+            windows.clear();
+            windows.push((0, np));
+            np
         } else {
-            windows_below(np)
+            windows_below(np, &mut windows)
         };
         // Where the pairs the search appended after the bonds (out of their
         // order) stretch the windows too far, each range sweeps only the
         // bonds' part and lists the appended pairs that touch it.
         let tail = ws.sorted;
         let sweeps = if (!pays(swept) || forced) && parts > 1 && tail < np {
-            let listed;
-            (windows, listed) = windows_below(tail);
+            let listed = windows_below(tail, &mut windows);
             let (pi, pj) = (&self.pairs.i[..], &self.pairs.j[..]);
             tails.par_iter_mut().enumerate().for_each(|(t, list)| {
-                let mine = |k: u32| (bounds[t]..bounds[t + 1]).contains(&(k as usize));
+                let mine = |k: u32| (bound(t)..bound(t + 1)).contains(&(k as usize));
                 list.extend(
                     (tail..np)
                         .filter(|&q| mine(pi[q]) || mine(pj[q]))
@@ -1451,6 +1570,7 @@ impl Simulation {
         };
         if !sweeps {
             (self.ws.tails, self.ws.plane_old) = (tails, plane_old);
+            self.ws.scratch.windows = windows;
             return false;
         }
         let plane = self.dimension == Dimension::PlaneStrain;
@@ -1460,35 +1580,20 @@ impl Simulation {
         let inp = gather_in(ws, p);
         let e = &mut self.elements;
         let (vol, mat) = (&e.volume[..], &e.material[..]);
-        // Each range's slices of the element arrays it writes.
-        let mut stress = &mut e.stress[..];
-        let mut force = &mut e.force[..];
-        let mut torque = &mut e.torque[..];
-        let mut trace = &mut e.bond_trace[..];
         // σ_zz in plane strain follows the in-plane trace from the stress
         // before: each element's σ_zz and σ_xx + σ_yy are kept here.
         plane_old.resize(if plane { n } else { 0 }, (0.0, 0.0));
-        let mut olds = &mut plane_old[..];
-        let mut ranges = Vec::with_capacity(parts);
-        // The first `len` of what `rest` holds, leaving it the others.
-        fn front<'a, T>(rest: &mut &'a mut [T], len: usize) -> &'a mut [T] {
-            let (a, b) = std::mem::take(rest).split_at_mut(len);
-            *rest = b;
-            a
-        }
-        for t in 0..parts {
-            let len = bounds[t + 1] - bounds[t];
-            ranges.push((
-                t,
-                front(&mut stress, len),
-                front(&mut force, len),
-                front(&mut torque, len),
-                front(&mut trace, len),
-                front(&mut olds, if plane { len } else { 0 }),
-            ));
-        }
-        ranges.into_par_iter().for_each(|(t, st, f, m, bt, old)| {
-            let (e0, (lo, hi)) = (bounds[t], windows[t]);
+        // The element arrays the ranges write, each range its slices.
+        let out = RangeOut {
+            st: &mut e.stress[..],
+            f: &mut e.force[..],
+            m: &mut e.torque[..],
+            bt: &mut e.bond_trace[..],
+            old: &mut plane_old[..],
+        };
+        in_ranges(0..parts, &bound, out, &|t, out| {
+            let RangeOut { st, f, m, bt, old } = out;
+            let (e0, (lo, hi)) = (bound(t), windows[t]);
             let listed = &tails[t][..];
             if plane {
                 for (o, s) in old.iter_mut().zip(st.iter()) {
@@ -1533,6 +1638,7 @@ impl Simulation {
         });
         self.ws.plane_old = plane_old;
         self.ws.tails = tails;
+        self.ws.scratch.windows = windows;
         true
     }
 
@@ -1586,8 +1692,16 @@ impl Simulation {
                     *out = Some((r.m, r.mean, old_mean));
                 }
             });
-        let yielded = listed(&self.ws.plastic, |_, p| p.is_some());
+        let mut yielded = std::mem::take(&mut self.ws.scratch.yielded);
+        let scratch = &mut self.ws.scratch;
+        listed(
+            &self.ws.plastic,
+            |_, p| p.is_some(),
+            &mut scratch.lists,
+            &mut yielded,
+        );
         if yielded.is_empty() {
+            self.ws.scratch.yielded = yielded;
             return;
         }
         let n = self.elements.len();
@@ -1791,6 +1905,7 @@ impl Simulation {
         }
         self.energy.plastic += removed_sum;
         (self.ws.bond_means, self.ws.later) = (bond_means, later);
+        self.ws.scratch.yielded = yielded;
     }
 
     /// Drucker–Prager fracture of bonded pairs (F24, F25) on the element
@@ -1802,7 +1917,8 @@ impl Simulation {
     /// time and stress interpolated within the step (spec K2). With a
     /// stress-dependent law the window's length is t_inc at the current
     /// σ_eq/σ_c ([`incubation::advance`]; docs/model.md, "Time laws").
-    fn fracture_candidates(&mut self) -> Vec<(usize, f64, f64, f64)> {
+    /// They are written into `found` (what it held is dropped).
+    fn fracture_candidates(&mut self, found: &mut Vec<Nucleation>) {
         let materials = &self.materials;
         let e = &self.elements;
         let (t, dt) = (self.time, self.dt);
@@ -1810,34 +1926,31 @@ impl Simulation {
         let kinetic = !p.window.is_empty();
         // Rings per pair: one, or the levels of a stress-dependent law.
         let levels = p.window_levels.max(1);
-        // Per material: ψ, σ_c, its incubation law and, for a constant
-        // time, the step's slot clock.
-        struct Frac<'a> {
-            psi: f64,
-            sc: f64,
-            law: Option<&'a crate::kinetics::TimeLaw>,
-            clock: Option<incubation::StepClock>,
-        }
-        let frac: Vec<Option<Frac>> = materials
-            .iter()
-            .map(|m| {
-                let dp = m.fracture.as_ref()?;
-                let law = m
-                    .kinetics
-                    .as_ref()
-                    .map(|kn| &kn.incubation_time)
-                    .filter(|l| l.max_time() > 0.0);
+        // The incubation law of a material, where it has one.
+        let law_of = |m: usize| {
+            (materials[m].kinetics.as_ref())
+                .map(|kn| &kn.incubation_time)
+                .filter(|l| l.max_time() > 0.0)
+        };
+        let scratch = &mut self.ws.scratch;
+        scratch.frac.clear();
+        scratch
+            .frac
+            .extend(materials.iter().enumerate().map(|(m, mat)| {
+                let dp = mat.fracture.as_ref()?;
+                let law = law_of(m);
                 let clock = law
                     .filter(|l| l.is_constant())
                     .map(|l| incubation::StepClock::new(t, dt, l.max_time()));
                 Some(Frac {
                     psi: dp.psi(),
                     sc: dp.compressive_strength,
-                    law,
+                    law: law.map(|_| m),
                     clock,
                 })
-            })
-            .collect();
+            }));
+        let frac = &scratch.frac[..];
+        let law = |f: &Frac| f.law.and_then(law_of);
         let (pi, pj, qi, qj, state, strength) = (&p.i, &p.j, &p.q_i, &p.q_j, &p.state, &p.strength);
         // The material whose strengths pair k takes.
         let frac_of = |k: usize| -> Option<&Frac> {
@@ -1854,16 +1967,17 @@ impl Simulation {
         };
         // A single material with a constant incubation time: its chunks
         // incubate in one vectorized pass (`kernels::incubation_clocked`).
-        let clocked = match &frac[..] {
-            [Some(f)] if levels == 1 => f
-                .law
+        let clocked = match frac {
+            [Some(f)] if levels == 1 => law(f)
                 .zip(f.clock.as_ref())
                 .map(|(law, clock)| (f, law, clock)),
             _ => None,
         };
+        // The nucleations of chunk c, into `found` (emptied first).
         let chunk = |c: usize,
-                     mut win: Option<(&mut [WindowRows], &mut [f32], &mut [f32])>|
-         -> Vec<(usize, f64, f64, f64)> {
+                     mut win: Option<(&mut [WindowRows], &mut [f32], &mut [f32])>,
+                     found: &mut Vec<Nucleation>| {
+            found.clear();
             let k0 = c * CHUNK;
             let len = CHUNK.min(state.len() - k0);
             // The bonds of the chunk (listed without a branch); a chunk of
@@ -1875,12 +1989,12 @@ impl Simulation {
                 m += usize::from(*st == PairState::Bonded);
             }
             if m == 0 {
-                return Vec::new();
+                return;
             }
             // Each pair's material's strengths, looked up once.
             let mut psi = [0.0f64; CHUNK];
             let mut of: [Option<&Frac>; CHUNK] = [None; CHUNK];
-            if let [one] = &frac[..] {
+            if let [one] = frac {
                 of[..len].fill(one.as_ref());
                 if let Some(f) = one {
                     psi[..len].fill(f.psi);
@@ -1929,7 +2043,6 @@ impl Simulation {
                     mean[l as usize] = mean_b[n];
                 }
             }
-            let mut found = Vec::new();
             if let (Some((w, chis, eqs)), Some((f, law, clock))) = (win.as_mut(), clocked) {
                 let mut sc = [f.sc; CHUNK];
                 if !strength.is_empty() {
@@ -1962,7 +2075,7 @@ impl Simulation {
                         ));
                     }
                 }
-                return found;
+                return;
             }
             // The rings of a pair under a stress-dependent law.
             let mut rings_of: Vec<Window> = Vec::new();
@@ -1977,7 +2090,7 @@ impl Simulation {
                     None => f.sc,
                 };
                 let seq = seq[l];
-                match (win.as_mut(), f.law) {
+                match (win.as_mut(), law(f)) {
                     (Some((w, chis, eqs)), Some(law)) => {
                         let e0 = eqs[l] as f64;
                         let chi = match &f.clock {
@@ -2015,27 +2128,27 @@ impl Simulation {
                     }
                 }
             }
-            found
         };
-        let parts: Vec<Vec<_>> = if kinetic {
+        let parts = &mut scratch.found_by_chunk;
+        parts.resize_with(state.len().div_ceil(CHUNK), Vec::new);
+        if kinetic {
             (
                 p.window.rows_mut().par_chunks_mut(levels),
                 p.chi_prev.par_chunks_mut(CHUNK),
                 p.eq_prev.par_chunks_mut(CHUNK),
+                parts.par_iter_mut(),
             )
                 .into_par_iter()
                 .with_min_len(MIN_CHUNKS)
                 .enumerate()
-                .map(|(c, (w, chis, eqs))| chunk(c, Some((w, chis, eqs))))
-                .collect()
+                .for_each(|(c, (w, chis, eqs, f))| chunk(c, Some((w, chis, eqs)), f));
         } else {
-            (0..state.len().div_ceil(CHUNK))
-                .into_par_iter()
+            (parts.par_iter_mut().enumerate())
                 .with_min_len(MIN_CHUNKS)
-                .map(|c| chunk(c, None))
-                .collect()
-        };
-        parts.concat()
+                .for_each(|(c, f)| chunk(c, None, f));
+        }
+        found.clear();
+        parts.iter().for_each(|f| found.extend_from_slice(f));
     }
 
     /// Time of bond breaking t_br of pair `k` (0 without kinetics).
@@ -2088,8 +2201,8 @@ impl Simulation {
     /// Nucleate the cracks found: with a breaking time the pair starts
     /// losing its capacity (spec K3), without one it becomes a contact at
     /// once. Each emits a [`BreakEvent`].
-    fn break_pairs(&mut self, found: Vec<(usize, f64, f64, f64)>) {
-        for (k, seq, mean, t_nuc) in found {
+    fn break_pairs(&mut self, found: &[Nucleation]) {
+        for &(k, seq, mean, t_nuc) in found {
             let (i, j) = (self.pairs.i[k] as usize, self.pairs.j[k] as usize);
             if self.breaking_time(k) > 0.0 {
                 let p = &mut self.pairs;
@@ -2129,26 +2242,31 @@ impl Simulation {
         }
     }
 
-    /// Breaking pairs whose breaking time has run out become contacts.
-    fn end_breaking(&mut self) -> Vec<usize> {
+    /// The breaking pairs whose breaking time has run out, which become
+    /// contacts, into `ending`.
+    fn end_breaking(&mut self, ending: &mut Vec<usize>) {
+        let mut lists = std::mem::take(&mut self.ws.scratch.lists);
         let t = self.time + self.dt;
         let p = &self.pairs;
-        listed(&p.state, |k, s| {
+        let ends = |k: usize, s: &PairState| {
             *s == PairState::Breaking && t >= p.break_t0[k] + self.breaking_time(k)
-        })
+        };
+        listed(&p.state, ends, &mut lists, ending);
+        self.ws.scratch.lists = lists;
     }
 
-    /// The pairs of the elements `elements`, in increasing order, each once.
-    fn pairs_of(&self, elements: &[usize]) -> Vec<usize> {
+    /// The pairs of the elements `elements`, in increasing order, each
+    /// once, into `out`.
+    fn pairs_of(&self, elements: &[usize], out: &mut Vec<usize>) {
         let (start, inc) = (&self.ws.inc_start, &self.ws.inc);
-        let mut out: Vec<usize> = elements
-            .iter()
-            .flat_map(|&k| inc[start[k] as usize..start[k + 1] as usize].iter())
-            .map(|&c| (c >> 1) as usize)
-            .collect();
+        out.clear();
+        out.extend(
+            (elements.iter())
+                .flat_map(|&k| inc[start[k] as usize..start[k + 1] as usize].iter())
+                .map(|&c| (c >> 1) as usize),
+        );
         out.sort_unstable();
         out.dedup();
-        out
     }
 }
 
@@ -2252,7 +2370,18 @@ mod tests {
             want.len() > 50 && want[want.len() - 1] > 4 * MIN_LEN,
             "{want:?}"
         );
-        assert_eq!(listed(&v, keep), want);
+        let (mut parts, mut out) = (Vec::new(), vec![7]);
+        listed(&v, keep, &mut parts, &mut out);
+        assert_eq!(out, want);
+        // Again, into the lists of the first call.
+        listed(&v[..3 * MIN_LEN], keep, &mut parts, &mut out);
+        assert_eq!(
+            out,
+            want.iter()
+                .copied()
+                .filter(|&k| k < 3 * MIN_LEN)
+                .collect::<Vec<_>>()
+        );
     }
 
     /// The profiling examples' table: a line per stage, in the order of
@@ -2516,7 +2645,14 @@ mod tests {
                 s.pairs.state[k] = PairState::Contact;
             }
         }
-        let found = s.fracture_candidates();
+        // Into a list that held something; then again, into the chunks'
+        // lists of the first call (without an incubation time the check
+        // changes nothing).
+        let mut found = vec![(7, 0.0, 0.0, 0.0)];
+        s.fracture_candidates(&mut found);
+        let mut again = Vec::new();
+        s.fracture_candidates(&mut again);
+        assert_eq!(again, found);
         let dp = s.materials[0].fracture.clone().expect("a brittle rock");
         let (e, p) = (&s.elements, &s.pairs);
         let expected: Vec<(usize, f64, f64, f64)> = (0..np)
