@@ -489,6 +489,12 @@ fn print_timings(t: &mca_io::job::Timings, elements: usize) {
     let wall = t.wall.max(1e-12);
     let per = (t.steps as f64 * elements as f64).max(1.0);
     eprintln!("step kernels: {}", mca_core::kernels::simd_level().name());
+    if t.searches > 0 {
+        eprintln!(
+            "contact searches: {} in {} steps (at the first step, then each time an element had moved more than half the skin)",
+            t.searches, t.steps
+        );
+    }
     eprintln!(
         "timings ({} steps of {elements} elements in {:.2} s):",
         t.steps, t.wall

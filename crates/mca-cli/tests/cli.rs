@@ -509,6 +509,21 @@ fn timings_account_for_the_loops_wall_time_by_stage() {
         time("fracture") > 0.0 && time("pair kinematics") > 0.0,
         "{err}"
     );
+    // The fracturing run searches for contacts, but not at every step.
+    let steps: u64 = head["timings (".len()..head.find(" steps").unwrap()]
+        .parse()
+        .unwrap();
+    let line = (err.lines())
+        .find(|l| l.starts_with("contact searches: "))
+        .expect(&err);
+    let searches: u64 = line["contact searches: ".len()..line.find(" in ").unwrap()]
+        .parse()
+        .unwrap();
+    assert_eq!(
+        line,
+        format!("contact searches: {searches} in {steps} steps (at the first step, then each time an element had moved more than half the skin)")
+    );
+    assert!(0 < searches && searches < steps / 2, "{line}");
 }
 
 #[test]

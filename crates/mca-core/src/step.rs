@@ -102,8 +102,8 @@ mod stage {
 pub struct StageTimers {
     /// Accumulated time per stage, in the order of [`STAGE_NAMES`].
     pub total: [Duration; STAGE_NAMES.len()],
-    /// The contact searches run (each when an element had moved more than
-    /// half the skin since the last).
+    /// The contact searches run: at the first step, then each time an
+    /// element had moved more than half the skin since the last.
     pub searches: u64,
 }
 

@@ -51,6 +51,8 @@ pub struct Timings {
     pub steps: u64,
     /// This process's wall time in the loop [s].
     pub wall: f64,
+    /// The contact searches this process ran (0 without contact search).
+    pub searches: u64,
 }
 
 /// Passes everything to the writer and keeps the curve.
@@ -203,6 +205,7 @@ pub fn execute_with(
         output: output + finish.elapsed().as_secs_f64(),
         steps: plan.sim.steps - steps0,
         wall: loop_start.elapsed().as_secs_f64(),
+        searches: plan.sim.timers().searches,
     };
     if outcome.interrupted {
         return Ok(JobResult {
