@@ -405,10 +405,18 @@ fn execute_and_report(
         let b = ProgressBar::new(n_steps);
         b.set_style(
             ProgressStyle::with_template(
-                "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} steps, eta {eta}",
+                "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} steps, eta {eta}{msg}",
             )
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
         );
+        // A test stopped by its post-peak drop ends well before its strain
+        // limit, which the bar counts to.
+        if let Some(t) = built.test.as_ref().filter(|t| stops_at_drop(t)) {
+            b.set_message(format!(
+                " (to the strain limit; the estimated failure strain is at step {}, and the run stops at the post-peak drop)",
+                steps_to_failure(t, built.plan.sim.dt)
+            ));
+        }
         b.set_position(built.plan.sim.steps);
         Some(b)
     } else {
@@ -1654,10 +1662,15 @@ fn sweep_runs(
                 let done: u64 = done_steps.iter().map(|c| c.load(Ordering::Relaxed)).sum();
                 let total: u64 = total_steps.iter().map(|c| c.load(Ordering::Relaxed)).sum();
                 eprintln!(
-                    "sweep: {}/{} runs done; the runs started are {:.0}% through their steps ({:.0} s)",
+                    "sweep: {}/{} runs done; the runs started are {:.0}% through their steps{} ({:.0} s)",
                     finished.load(Ordering::SeqCst),
                     unique.len(),
                     100.0 * done as f64 / total.max(1) as f64,
+                    if stops_at_drop(test) {
+                        " to the strain limit (most stop well before it, at the post-peak drop)"
+                    } else {
+                        ""
+                    },
                     start.elapsed().as_secs_f64()
                 );
             }
