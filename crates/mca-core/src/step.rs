@@ -211,8 +211,9 @@ struct Scratch {
     frac: Vec<Option<Frac>>,
     /// Per chunk of [`listed`]: its indices.
     lists: Vec<Vec<usize>>,
-    /// Per chunk of pairs: the nucleations the fracture check finds.
-    found_by_chunk: Vec<Vec<Nucleation>>,
+    /// Per chunk of pairs: the nucleations the fracture check finds, and
+    /// a pair's rings under a stress-dependent law.
+    by_chunk: Vec<ChunkLists>,
     /// The yielded elements of the plastic return.
     yielded: Vec<usize>,
     /// The nucleations found in the step.
@@ -226,6 +227,14 @@ struct Scratch {
     /// The stress, force, torque and bonded trace of the elements a
     /// gather of some elements works out.
     regathered: Vec<(Sym, DVec3, DVec3, f64)>,
+}
+
+/// What the fracture check of a chunk of pairs lists: its nucleations, and
+/// the rings of the pair it advances under a stress-dependent law.
+#[derive(Clone, Debug, Default)]
+struct ChunkLists {
+    found: Vec<Nucleation>,
+    rings: Vec<Window>,
 }
 
 /// A pair that nucleates a crack: its index, σ_eq, the mean stress of its
@@ -1950,7 +1959,11 @@ impl Simulation {
                 })
             }));
         let frac = &scratch.frac[..];
-        let law = |f: &Frac| f.law.and_then(law_of);
+        // A material's law as found above (not checked again: a table
+        // law's longest time is a search of its table).
+        let law = |f: &Frac| {
+            (f.law.and_then(|m| materials[m].kinetics.as_ref())).map(|kn| &kn.incubation_time)
+        };
         let (pi, pj, qi, qj, state, strength) = (&p.i, &p.j, &p.q_i, &p.q_j, &p.state, &p.strength);
         // The material whose strengths pair k takes.
         let frac_of = |k: usize| -> Option<&Frac> {
@@ -1973,10 +1986,14 @@ impl Simulation {
                 .map(|(law, clock)| (f, law, clock)),
             _ => None,
         };
-        // The nucleations of chunk c, into `found` (emptied first).
+        // The nucleations of chunk c, into its `found` (emptied first).
         let chunk = |c: usize,
                      mut win: Option<(&mut [WindowRows], &mut [f32], &mut [f32])>,
-                     found: &mut Vec<Nucleation>| {
+                     lists: &mut ChunkLists| {
+            let ChunkLists {
+                found,
+                rings: rings_of,
+            } = lists;
             found.clear();
             let k0 = c * CHUNK;
             let len = CHUNK.min(state.len() - k0);
@@ -2077,8 +2094,6 @@ impl Simulation {
                 }
                 return;
             }
-            // The rings of a pair under a stress-dependent law.
-            let mut rings_of: Vec<Window> = Vec::new();
             for &l in &bonds[..m] {
                 let l = l as usize;
                 let k = k0 + l;
@@ -2106,9 +2121,8 @@ impl Simulation {
                                 let rings = l * levels..(l + 1) * levels;
                                 rings_of.clear();
                                 rings_of.extend(rings.clone().map(|r| incubation::ring(w, r)));
-                                let chi =
-                                    incubation::advance(law, &mut rings_of, e0, seq, sc, t, dt);
-                                for (r, ring) in rings.zip(&rings_of) {
+                                let chi = incubation::advance(law, rings_of, e0, seq, sc, t, dt);
+                                for (r, ring) in rings.zip(rings_of.iter()) {
                                     incubation::set_ring(w, r, *ring);
                                 }
                                 chi
@@ -2129,8 +2143,8 @@ impl Simulation {
                 }
             }
         };
-        let parts = &mut scratch.found_by_chunk;
-        parts.resize_with(state.len().div_ceil(CHUNK), Vec::new);
+        let parts = &mut scratch.by_chunk;
+        parts.resize_with(state.len().div_ceil(CHUNK), Default::default);
         if kinetic {
             (
                 p.window.rows_mut().par_chunks_mut(levels),
@@ -2148,7 +2162,7 @@ impl Simulation {
                 .for_each(|(c, f)| chunk(c, None, f));
         }
         found.clear();
-        parts.iter().for_each(|f| found.extend_from_slice(f));
+        parts.iter().for_each(|f| found.extend_from_slice(&f.found));
     }
 
     /// Time of bond breaking t_br of pair `k` (0 without kinetics).

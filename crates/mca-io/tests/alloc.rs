@@ -129,16 +129,29 @@ fn a_step_that_changes_no_pair_allocates_nothing() {
         "no element yielded: {} J",
         sim.energy.plastic - plastic
     );
-    // A laboratory test: the platens' drivers, their reactions and work,
-    // from the start of the loading (no bond breaks yet).
-    let ucs =
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/sandstone-ucs.toml");
-    let mut sim = mca_io::build::build_file_with(&ucs, Default::default())
-        .unwrap_or_else(|e| panic!("{e}"))
-        .plan
-        .sim;
+    // Laboratory tests from the start of their loading (no bond breaks
+    // yet): the platens' drivers, their reactions and work; and a table
+    // law of the incubation time, whose pairs hold a ring per level.
+    let example = |name: &str| {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../examples")
+            .join(name);
+        mca_io::build::build_file_with(&path, Default::default())
+            .unwrap_or_else(|e| panic!("{e}"))
+            .plan
+            .sim
+    };
+    let mut sim = example("sandstone-ucs.toml");
     assert!(!sim.drivers.is_empty());
     let (quiet, changed) = quiet_steps(&pool, "sandstone-ucs", &mut sim);
     assert_eq!((quiet, changed), (30, 0));
     assert!(sim.energy.external != 0.0, "the platens did no work");
+    let mut sim = example("sandstone-table-law.toml");
+    assert!(
+        sim.pairs.window_levels > 1,
+        "{} levels",
+        sim.pairs.window_levels
+    );
+    let (quiet, changed) = quiet_steps(&pool, "sandstone-table-law", &mut sim);
+    assert_eq!((quiet, changed), (30, 0));
 }
