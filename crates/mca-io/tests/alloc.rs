@@ -1,8 +1,9 @@
 //! The step allocates nothing on the heap once its scratch has its room,
-//! except where the pair set changes: a step in which no pair nucleates,
-//! ends breaking or is found by a contact search makes no allocation, on
-//! any of the bench's five cases (performance issue: "no allocation inside
-//! the step"). The allocations are counted by this test binary's global
+//! except where the pair set changes: a step in which no pair nucleates or
+//! ends breaking and no contact search runs makes no allocation, in the
+//! bench's five cases and three runs more (a yielding box, the UCS and the
+//! table-law examples; performance issue: "no allocation inside the
+//! step"). The allocations are counted by this test binary's global
 //! allocator, on every thread; the binary holds this one test, so that no
 //! other test allocates meanwhile.
 
