@@ -573,20 +573,26 @@ impl<'a> RangeOut<'a> {
     }
 }
 
-/// `body(t, its slices)` for each range t of `ranges` in parallel, range t
-/// holding the elements bound(t)..bound(t + 1) of `out` (which starts at
-/// bound(ranges.start)): split in halves with `rayon::join`, so that no list
-/// of the ranges is allocated.
+/// Time of bond breaking t_br of a material (0 without kinetics).
+fn material_breaking_time(m: &Material) -> f64 {
+    (m.kinetics.as_ref())
+        .map(|kn| kn.breaking_time.time(1.0))
+        .unwrap_or(0.0)
+}
+
+/// `body(t, its slices)` for each range t of `ranges` (not empty) in
+/// parallel, range t holding the elements bound(t)..bound(t + 1) of `out`
+/// (which starts at bound(ranges.start)): split in halves with
+/// `rayon::join`, so that no list of the ranges is allocated.
 fn in_ranges<'a>(
     ranges: std::ops::Range<usize>,
     bound: &(impl Fn(usize) -> usize + Sync),
     out: RangeOut<'a>,
     body: &(impl Fn(usize, RangeOut<'a>) + Sync),
 ) {
-    if ranges.len() <= 1 {
-        if !ranges.is_empty() {
-            body(ranges.start, out);
-        }
+    debug_assert!(!ranges.is_empty());
+    if ranges.len() == 1 {
+        body(ranges.start, out);
         return;
     }
     let mid = ranges.start + ranges.len() / 2;
@@ -1268,12 +1274,9 @@ impl Simulation {
         );
         let mut scratch = std::mem::take(&mut self.ws.scratch);
         scratch.t_break.clear();
-        scratch.t_break.extend(self.materials.iter().map(|m| {
-            m.kinetics
-                .as_ref()
-                .map(|k| k.breaking_time.time(1.0))
-                .unwrap_or(0.0)
-        }));
+        scratch
+            .t_break
+            .extend(self.materials.iter().map(material_breaking_time));
         let t_break = &scratch.t_break[..];
         let t_end = self.time + self.dt;
         // Only a one-sided plastic correction leaves the sides unequal.
@@ -2167,11 +2170,9 @@ impl Simulation {
 
     /// Time of bond breaking t_br of pair `k` (0 without kinetics).
     fn breaking_time(&self, k: usize) -> f64 {
-        let m = &self.materials[self.elements.material[self.pairs.i[k] as usize] as usize];
-        m.kinetics
-            .as_ref()
-            .map(|kn| kn.breaking_time.time(1.0))
-            .unwrap_or(0.0)
+        material_breaking_time(
+            &self.materials[self.elements.material[self.pairs.i[k] as usize] as usize],
+        )
     }
 
     /// Turn pair `k` into a contact: its tensile stress released, its shear
