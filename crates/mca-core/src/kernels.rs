@@ -185,8 +185,9 @@ pub struct KinematicsIn<'a> {
 pub struct KinematicsOut<'a> {
     /// Tangential stress, side i.
     pub tau_i: &'a mut [DVec3],
-    /// Tangential stress, side j.
-    pub tau_j: &'a mut [DVec3],
+    /// Tangential stress, side j (`None` where the sides are one, when
+    /// side i's serves both: [`crate::state::Pairs::two_sided`]).
+    pub tau_j: Option<&'a mut [DVec3]>,
     /// Centre-to-centre vector of the last step, replaced by the new one.
     pub rvec: &'a mut [DVec3],
     /// Δr (output).
@@ -208,18 +209,21 @@ kernel! {
 
 #[inline(always)]
 fn kinematics_impl(inp: &KinematicsIn, out: KinematicsOut) {
-    // Two loops, so that without the energy buffer its arithmetic is gone.
-    if out.de.is_some() {
-        kinematics_loop::<true>(inp, out)
-    } else {
-        kinematics_loop::<false>(inp, out)
+    // A loop for each case, so that without the energy buffer its
+    // arithmetic is gone, and with one side so is side j's (one side has
+    // nothing to equalize).
+    match (out.de.is_some(), out.tau_j.is_some()) {
+        (true, true) => kinematics_loop::<true, true>(inp, out),
+        (false, true) => kinematics_loop::<false, true>(inp, out),
+        (_, false) => kinematics_loop::<false, false>(inp, out),
     }
 }
 
 /// The loop of [`pair_kinematics`], with the energy of equalizing unequal
-/// sides booked if `BOOK`.
+/// sides booked if `BOOK`, and side j's shear carried apart if `TWO`
+/// (otherwise side i's is both sides').
 #[inline(always)]
-fn kinematics_loop<const BOOK: bool>(inp: &KinematicsIn, out: KinematicsOut) {
+fn kinematics_loop<const BOOK: bool, const TWO: bool>(inp: &KinematicsIn, out: KinematicsOut) {
     let len = out.tau_i.len();
     assert!(len <= CHUNK);
     let (pi, pj, img) = (&inp.i[..len], &inp.j[..len], &inp.image[..len]);
@@ -233,7 +237,7 @@ fn kinematics_loop<const BOOK: bool>(inp: &KinematicsIn, out: KinematicsOut) {
         de,
     } = out;
     let (tau_j, rvec, dr, r) = (
-        &mut tau_j[..len],
+        &mut tau_j.unwrap_or_default()[..if TWO { len } else { 0 }],
         &mut rvec[..len],
         &mut dr[..len],
         &mut r[..len],
@@ -289,7 +293,8 @@ fn kinematics_loop<const BOOK: bool>(inp: &KinematicsIn, out: KinematicsOut) {
             let b = cp * a + sp_ * n_new.cross(a);
             b - b.dot(n_new) * n_new
         };
-        let (a, b) = (carry(tau_i[l]), carry(tau_j[l]));
+        let a = carry(tau_i[l]);
+        let b = if TWO { carry(tau_j[l]) } else { a };
         // F5/F6: slip of the contact point. The contact-point distances
         // scale with the current length, so the rotation term is
         // dt (q_i ω_i + q_j ω_j) × r_mid / r⁰.
@@ -307,7 +312,9 @@ fn kinematics_loop<const BOOK: bool>(inp: &KinematicsIn, out: KinematicsOut) {
         let lost = u(q_i, sp.g_i, a) + u(q_j, sp.g_j, b) - u(q_i, sp.g_i, ea) - u(q_j, sp.g_j, eb);
         let (ta, tb) = tangential_split(a, b, dl, &sp);
         tau_i[l] = ta;
-        tau_j[l] = tb;
+        if TWO {
+            tau_j[l] = tb;
+        }
         rvec[l] = rnew;
         dr[l] = r_new - r_old;
         r[l] = r_new;
@@ -1062,7 +1069,7 @@ mod tests {
             let (mut d, mut de) = (vec![0.0; CHUNK], 0.0);
             let out = KinematicsOut {
                 tau_i: &mut ti,
-                tau_j: &mut tj,
+                tau_j: Some(&mut tj),
                 rvec: &mut rv,
                 dr: &mut d,
                 r: &mut r,

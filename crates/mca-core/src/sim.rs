@@ -309,7 +309,7 @@ impl Simulation {
             sim.pairs.chi_prev = vec![0.0; np];
             sim.pairs.eq_prev = vec![0.0; np];
         }
-        sim.ws.rebuild(&sim.elements, &sim.pairs, &sim.materials);
+        sim.refresh();
         Ok(sim)
     }
 
@@ -407,8 +407,9 @@ impl Simulation {
             };
             0.5 * p.area[k] * q * (normal + tau.length_squared() / (2.0 * c.g))
         };
+        let (sigma_j, tau_j) = p.side_j();
         side(ci, p.q_i[k], p.sigma_i[k], p.tau_i[k], self.bond_mean(i))
-            + side(cj, p.q_j[k], p.sigma_j[k], p.tau_j[k], self.bond_mean(j))
+            + side(cj, p.q_j[k], sigma_j[k], tau_j[k], self.bond_mean(j))
     }
 
     /// Total linear momentum [kg·m/s] (relative to the imposed flow).
@@ -541,7 +542,16 @@ impl Simulation {
 
     /// Must be called after the pair or element arrays are changed from
     /// outside the step (it rebuilds the incidence lists).
+    ///
+    /// It also chooses how the pairs store their sides
+    /// ([`Pairs::two_sided`]): apart if a material is plastic, as one
+    /// otherwise (where they hold the same bits).
     pub fn refresh(&mut self) {
+        if self.materials.iter().any(|m| m.plasticity.is_some()) {
+            self.pairs.separate_sides();
+        } else {
+            self.pairs.join_sides();
+        }
         self.ws
             .rebuild(&self.elements, &self.pairs, &self.materials);
     }

@@ -152,11 +152,13 @@ pub struct Pairs {
     pub rvec: Vec<DVec3>,
     /// Normal stress, side i [Pa] (tension positive).
     pub sigma_i: Vec<f64>,
-    /// Normal stress, side j [Pa].
+    /// Normal stress, side j [Pa]; empty while the sides are one
+    /// ([`Pairs::two_sided`]), when side j's is side i's
+    /// ([`Pairs::side_j`]).
     pub sigma_j: Vec<f64>,
     /// Tangential stress vector, side i [Pa].
     pub tau_i: Vec<DVec3>,
-    /// Tangential stress vector, side j [Pa].
+    /// Tangential stress vector, side j [Pa]; empty with `sigma_j`.
     pub tau_j: Vec<DVec3>,
     /// Strength factor of the pair (Weibull scatter); empty where no
     /// material scatters its strengths (a factor of 1).
@@ -191,6 +193,59 @@ impl Pairs {
     /// Whether there are none.
     pub fn is_empty(&self) -> bool {
         self.i.is_empty()
+    }
+
+    /// Whether side j's stresses are stored apart from side i's. The split
+    /// of a step leaves both sides of a pair the same stresses (spec F11,
+    /// F12), and so do the contact law and the cap of a breaking pair; only
+    /// a one-sided plastic correction makes them differ. So while no
+    /// material is plastic one value per pair serves both sides, and
+    /// `sigma_j` and `tau_j` are empty ([`Pairs::separate_sides`] and
+    /// [`Pairs::join_sides`] switch; `Simulation::refresh` chooses).
+    pub fn two_sided(&self) -> bool {
+        !self.sigma_j.is_empty()
+    }
+
+    /// Side j's normal and tangential stresses: its own where the sides are
+    /// stored apart, side i's otherwise.
+    pub fn side_j(&self) -> (&[f64], &[DVec3]) {
+        if self.two_sided() {
+            (&self.sigma_j, &self.tau_j)
+        } else {
+            (&self.sigma_i, &self.tau_i)
+        }
+    }
+
+    /// The sides' means σ̄ and **τ̄** of pair `k` (spec F15).
+    pub fn mean_sides(&self, k: usize) -> (f64, DVec3) {
+        let (sigma_j, tau_j) = self.side_j();
+        (
+            0.5 * (self.sigma_i[k] + sigma_j[k]),
+            0.5 * (self.tau_i[k] + tau_j[k]),
+        )
+    }
+
+    /// Store side j's stresses apart (a copy of side i's where they are
+    /// not yet).
+    pub fn separate_sides(&mut self) {
+        if !self.two_sided() {
+            self.sigma_j = self.sigma_i.clone();
+            self.tau_j = self.tau_i.clone();
+        }
+    }
+
+    /// Store one value per pair for both sides, if each pair's two sides
+    /// hold the same bits; returns whether they are one now.
+    pub fn join_sides(&mut self) -> bool {
+        let same = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
+        let same3 = |a: &[DVec3], b: &[DVec3]| {
+            (a.iter().zip(b)).all(|(x, y)| same(&x.to_array(), &y.to_array()))
+        };
+        if self.two_sided() && same(&self.sigma_i, &self.sigma_j) && same3(&self.tau_i, &self.tau_j)
+        {
+            (self.sigma_j, self.tau_j) = (Vec::new(), Vec::new());
+        }
+        !self.two_sided()
     }
 
     /// Keep only the pairs for which `keep[k]` is true, in order.
@@ -242,15 +297,14 @@ impl Pairs {
             q_j: bonds.iter().map(|b| b.q_j).collect(),
             rvec: bonds.iter().map(|b| b.rvec).collect(),
             sigma_i: vec![0.0; n],
-            sigma_j: vec![0.0; n],
             tau_i: vec![DVec3::ZERO; n],
-            tau_j: vec![DVec3::ZERO; n],
             state: vec![PairState::Bonded; n],
             ..Pairs::default()
         }
     }
 
-    /// Append a stress-free bonded pair.
+    /// Append a stress-free bonded pair (to both sides' stresses where they
+    /// are stored apart).
     #[allow(clippy::too_many_arguments)]
     pub fn push_bond(
         &mut self,
@@ -269,10 +323,12 @@ impl Pairs {
         self.q_i.push(q_i);
         self.q_j.push(q_j);
         self.rvec.push(rvec);
+        if self.two_sided() {
+            self.sigma_j.push(0.0);
+            self.tau_j.push(DVec3::ZERO);
+        }
         self.sigma_i.push(0.0);
-        self.sigma_j.push(0.0);
         self.tau_i.push(DVec3::ZERO);
-        self.tau_j.push(DVec3::ZERO);
         if !self.strength.is_empty() {
             self.strength.push(1.0);
         }

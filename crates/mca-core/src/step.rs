@@ -332,9 +332,40 @@ fn listed<T: Sync>(
     parts.iter().for_each(|list| out.extend_from_slice(list));
 }
 
+/// The chunks of side j's column `v` of a pair quantity, for `chunks`
+/// chunks of pairs: `None` for each where the sides are one (`v` is empty;
+/// [`Pairs::two_sided`]).
+fn side_chunks<T: Send>(
+    v: &mut [T],
+    chunks: usize,
+) -> impl IndexedParallelIterator<Item = Option<&mut [T]>> {
+    use rayon::iter::Either;
+    if v.is_empty() {
+        Either::Left((0..chunks).into_par_iter().map(|_| None))
+    } else {
+        Either::Right(v.par_chunks_mut(CHUNK).map(Some))
+    }
+}
+
+/// Side j's value of pair `l` of a chunk ([`side_chunks`]): its own, or
+/// side i's where the sides are one.
+#[inline(always)]
+fn of_j<T: Copy>(j: &Option<&mut [T]>, i: &[T], l: usize) -> T {
+    j.as_deref().map_or(i[l], |j| j[l])
+}
+
+/// Set side j's value of pair `l` of a chunk, where it is stored apart.
+#[inline(always)]
+fn set_j<T>(j: &mut Option<&mut [T]>, l: usize, v: T) {
+    if let Some(j) = j {
+        j[l] = v;
+    }
+}
+
 /// What the element gather and the pair sweep read: the incidence lists
 /// and the pair state after the stress update.
 fn gather_in<'a>(ws: &'a Workspace, p: &'a Pairs) -> kernels::GatherIn<'a> {
+    let (sigma_j, tau_j) = p.side_j();
     kernels::GatherIn {
         inc_start: &ws.inc_start,
         inc: &ws.inc,
@@ -343,9 +374,9 @@ fn gather_in<'a>(ws: &'a Workspace, p: &'a Pairs) -> kernels::GatherIn<'a> {
         rvec: &p.rvec,
         r: &ws.r,
         sigma_i: &p.sigma_i,
-        sigma_j: &p.sigma_j,
+        sigma_j,
         tau_i: &p.tau_i,
-        tau_j: &p.tau_j,
+        tau_j,
         state: &p.state,
     }
 }
@@ -1152,9 +1183,10 @@ impl Simulation {
         let book = ws.has_plasticity;
         let booked = &mut ws.scratch.sums;
         booked.resize(p.len().div_ceil(CHUNK), [0.0; 3]);
+        let chunks = p.len().div_ceil(CHUNK);
         (
             p.tau_i.par_chunks_mut(CHUNK),
-            p.tau_j.par_chunks_mut(CHUNK),
+            side_chunks(&mut p.tau_j, chunks),
             p.rvec.par_chunks_mut(CHUNK),
             ws.dr.par_chunks_mut(CHUNK),
             ws.r.par_chunks_mut(CHUNK),
@@ -1221,7 +1253,7 @@ impl Simulation {
                     q_i: &p.q_i[k0..],
                     q_j: &p.q_j[k0..],
                     sigma_i: &p.sigma_i[k0..],
-                    sigma_j: &p.sigma_j[k0..],
+                    sigma_j: &p.side_j().0[k0..],
                     dr: &dr[k0..],
                     equalize: None,
                     // What the mean corrector adds (so that it looks up
@@ -1302,18 +1334,19 @@ impl Simulation {
         // where no contact or breaking pair acts).
         let book_plastic = ws.has_plasticity;
         let booked = &mut scratch.sums;
-        booked.resize(state.len().div_ceil(CHUNK), [0.0; 3]);
+        let chunks = state.len().div_ceil(CHUNK);
+        booked.resize(chunks, [0.0; 3]);
         (
             p.sigma_i.par_chunks_mut(CHUNK),
-            p.sigma_j.par_chunks_mut(CHUNK),
+            side_chunks(&mut p.sigma_j, chunks),
             p.tau_i.par_chunks_mut(CHUNK),
-            p.tau_j.par_chunks_mut(CHUNK),
+            side_chunks(&mut p.tau_j, chunks),
             booked.par_iter_mut(),
         )
             .into_par_iter()
             .with_min_len(MIN_CHUNKS)
             .enumerate()
-            .for_each(|(c, (si, sj, taui, tauj, booked))| {
+            .for_each(|(c, (si, mut sj, taui, mut tauj, booked))| {
                 let k0 = c * CHUNK;
                 let len = si.len();
                 // Every pair's split as a bond (vectorized), then the law of
@@ -1332,7 +1365,7 @@ impl Simulation {
                     q_i: &qi[k0..],
                     q_j: &qj[k0..],
                     sigma_i: si,
-                    sigma_j: sj,
+                    sigma_j: sj.as_deref().unwrap_or(si),
                     dr: &dr[k0..],
                     equalize: bond_means_in.map(|b| (b, &area[k0..])),
                     bond_lengths: None,
@@ -1353,7 +1386,7 @@ impl Simulation {
                             // the energy that takes (`lost`) is booked as
                             // plastic.
                             si[l] = bond[l];
-                            sj[l] = bond[l];
+                            set_j(&mut sj, l, bond[l]);
                         }
                         PairState::Breaking => {
                             let (i, j, mi, mj) = ends();
@@ -1377,20 +1410,21 @@ impl Simulation {
                                 sig = cap_n;
                             }
                             si[l] = sig;
-                            sj[l] = sig;
+                            set_j(&mut sj, l, sig);
                             let mu =
                                 0.5 * (consts[mi as usize].friction + consts[mj as usize].friction);
                             let cap_t = phi * p_tau0[k] as f64 + mu * (-sig).max(0.0);
-                            let t = (0.5 * (taui[l] + tauj[l])).length();
+                            let tj = of_j(&tauj, taui, l);
+                            let t = (0.5 * (taui[l] + tj)).length();
                             if t > cap_t {
                                 let f = if t > 0.0 { cap_t / t } else { 0.0 };
                                 energy += f
                                     * (1.0 - f)
                                     * area[k]
                                     * (sp.q_i * taui[l].length_squared() / (2.0 * sp.g_i)
-                                        + sp.q_j * tauj[l].length_squared() / (2.0 * sp.g_j));
+                                        + sp.q_j * tj.length_squared() / (2.0 * sp.g_j));
                                 taui[l] *= f;
-                                tauj[l] *= f;
+                                set_j(&mut tauj, l, tj * f);
                             }
                             cap += energy;
                             lost[l] = 0.0;
@@ -1407,9 +1441,10 @@ impl Simulation {
                                     r0 / (qi[k] / a.contact_modulus + qj[k] / b.contact_modulus);
                                 let sig = ec * h / r0;
                                 si[l] = sig;
-                                sj[l] = sig;
+                                set_j(&mut sj, l, sig);
                                 let mu = 0.5 * (a.friction + b.friction);
-                                let tbar = 0.5 * (taui[l] + tauj[l]);
+                                let tj = of_j(&tauj, taui, l);
+                                let tbar = 0.5 * (taui[l] + tj);
                                 let cap = mu * sig.abs();
                                 let t = tbar.length();
                                 if t > cap {
@@ -1421,15 +1456,15 @@ impl Simulation {
                                     let w = f * (1.0 - f) * area[k];
                                     friction += w
                                         * (qi[k] * taui[l].length_squared() / (2.0 * a.g)
-                                            + qj[k] * tauj[l].length_squared() / (2.0 * b.g));
+                                            + qj[k] * tj.length_squared() / (2.0 * b.g));
                                     taui[l] *= f;
-                                    tauj[l] *= f;
+                                    set_j(&mut tauj, l, tj * f);
                                 }
                             } else {
                                 si[l] = 0.0;
-                                sj[l] = 0.0;
+                                set_j(&mut sj, l, 0.0);
                                 taui[l] = DVec3::ZERO;
-                                tauj[l] = DVec3::ZERO;
+                                set_j(&mut tauj, l, DVec3::ZERO);
                             }
                         }
                     }
@@ -1716,6 +1751,9 @@ impl Simulation {
             self.ws.scratch.yielded = yielded;
             return;
         }
+        // The corrections are one-sided: each side apart (as
+        // `Simulation::refresh` stores them with a plastic material).
+        self.pairs.separate_sides();
         let n = self.elements.len();
         let (start, inc) = (&self.ws.inc_start[..], &self.ws.inc[..]);
         let plastic = &self.ws.plastic;
@@ -2185,7 +2223,7 @@ impl Simulation {
         let p = &mut self.pairs;
         let (i, j) = (p.i[k] as usize, p.j[k] as usize);
         p.state[k] = PairState::Contact;
-        let sig = (0.5 * (p.sigma_i[k] + p.sigma_j[k])).min(0.0);
+        let sig = p.mean_sides(k).0.min(0.0);
         let (ci, cj) = (
             &consts[self.elements.material[i] as usize],
             &consts[self.elements.material[j] as usize],
@@ -2200,15 +2238,20 @@ impl Simulation {
         let r0 = p.q_i[k] + p.q_j[k];
         self.ws.w[2 * k] = p.area[k] * p.q_i[k] / r0;
         self.ws.w[2 * k + 1] = p.area[k] * p.q_j[k] / r0;
+        let two = p.two_sided();
         p.sigma_i[k] = sig;
-        p.sigma_j[k] = sig;
+        if two {
+            p.sigma_j[k] = sig;
+        }
         let mu = 0.5 * (ci.friction + cj.friction);
-        let t = (0.5 * (p.tau_i[k] + p.tau_j[k])).length();
+        let t = p.mean_sides(k).1.length();
         let cap = mu * sig.abs();
         if t > cap {
             let f = if t > 0.0 { cap / t } else { 0.0 };
             p.tau_i[k] *= f;
-            p.tau_j[k] *= f;
+            if two {
+                p.tau_j[k] *= f;
+            }
         }
         self.contacts += 1;
     }
@@ -2228,8 +2271,9 @@ impl Simulation {
                 }
                 p.state[k] = PairState::Breaking;
                 p.break_t0[k] = t_nuc;
-                p.break_s0[k] = (0.5 * (p.sigma_i[k] + p.sigma_j[k])).max(0.0) as f32;
-                p.break_tau0[k] = (0.5 * (p.tau_i[k] + p.tau_j[k])).length() as f32;
+                let (s0, tau0) = p.mean_sides(k);
+                p.break_s0[k] = s0.max(0.0) as f32;
+                p.break_tau0[k] = tau0.length() as f32;
             } else {
                 self.make_contact(k);
             }

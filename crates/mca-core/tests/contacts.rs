@@ -48,7 +48,7 @@ fn blocks_that_meet_push_but_never_pull_and_bounce_off() {
         s.step();
         for k in 0..s.pairs.len() {
             if s.pairs.state[k] == PairState::Contact {
-                let sig = 0.5 * (s.pairs.sigma_i[k] + s.pairs.sigma_j[k]);
+                let sig = s.pairs.mean_sides(k).0;
                 assert!(sig <= 0.0, "tensile contact stress {sig}");
                 touched |= sig < 0.0;
             }
@@ -83,8 +83,8 @@ fn a_sliding_contact_obeys_coulomb_and_dissipates() {
             if s.pairs.state[k] != PairState::Contact {
                 continue;
             }
-            let sig = 0.5 * (s.pairs.sigma_i[k] + s.pairs.sigma_j[k]);
-            let tau = (0.5 * (s.pairs.tau_i[k] + s.pairs.tau_j[k])).length();
+            let (sig, tau) = s.pairs.mean_sides(k);
+            let tau = tau.length();
             if sig < 0.0 {
                 worst = worst.max(tau / (mu * sig.abs()));
                 if tau > 0.999 * mu * sig.abs() {

@@ -240,3 +240,90 @@ fn newton_third_law_and_momentum_hold_in_a_plastic_fracturing_specimen() {
     let l_scale = scale * 8.0 * D;
     assert!((s.angular_momentum() - l0).length() < 1e-10 * l_scale);
 }
+
+/// While no material is plastic a pair stores one value for both its
+/// sides (`Pairs::two_sided`), and that gives the bits of storing both:
+/// a box with fracture, breaking pairs and contacts run twice, once
+/// elastic and once with a plastic material that never yields (whose
+/// pairs hold both sides, kept equal bit for bit by the split, the contact
+/// law and the cap of a breaking pair).
+#[test]
+fn one_value_for_both_sides_gives_the_bits_of_two_equal_sides() {
+    use mca_core::kinetics::{Kinetics, TimeLaw};
+    use rand::{Rng, SeedableRng};
+    let spec = specimen(
+        Lattice::Fcc,
+        0.05,
+        DVec3::new(10.0 * D, 8.0 * D, 8.0 * D),
+        [false; 3],
+    );
+    let run = |yielding: Option<Nikolaevsky>| {
+        let mut m = material(0.25);
+        m.fracture = Some(DruckerPrager {
+            weibull_modulus: Some(6.0),
+            ..dp(40e6, 4e6)
+        });
+        m.friction = 0.4;
+        m.kinetics = Some(Kinetics {
+            relaxation_time: TimeLaw::Constant(0.0),
+            incubation_time: TimeLaw::Constant(0.2e-6),
+            breaking_time: TimeLaw::Constant(0.2e-6),
+        });
+        m.plasticity = yielding;
+        let n = spec.positions.len();
+        let mut s = Simulation::new(&spec, vec![m], vec![0; n], 0.15).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        for v in s.elements.vel.iter_mut() {
+            *v = DVec3::new(
+                rng.gen_range(-4.0..4.0),
+                rng.gen_range(-4.0..4.0),
+                rng.gen_range(-4.0..4.0),
+            );
+        }
+        let mut breaking = false;
+        for _ in 0..300 {
+            s.step();
+            breaking |= s.pairs.state.contains(&PairState::Breaking);
+        }
+        (s, breaking)
+    };
+    let (one, breaking) = run(None);
+    let (two, _) = run(Some(Nikolaevsky {
+        yield_stress: 1e15,
+        ..plastic(0.2, 0.1, 0.0)
+    }));
+    assert!(!one.pairs.two_sided() && one.pairs.sigma_j.is_empty());
+    assert!(two.pairs.two_sided() && two.pairs.sigma_j.len() == two.pairs.len());
+    assert!(two.elements.plastic_strain.iter().all(|&e| e == 0.0));
+    // Every law of a pair acted.
+    assert!(breaking && one.broken_pairs > 50, "{}", one.broken_pairs);
+    assert!(one.pairs.state.contains(&PairState::Contact));
+    assert!(one.energy.friction > 0.0 && one.energy.fracture > 0.0);
+    let bits = |s: &Simulation| -> Vec<u64> {
+        let (e, p) = (&s.elements, &s.pairs);
+        let (sigma_j, tau_j) = p.side_j();
+        (e.pos
+            .iter()
+            .chain(&e.vel)
+            .chain(&e.omega)
+            .chain(&p.tau_i)
+            .chain(tau_j))
+        .flat_map(|v| v.to_array())
+        .chain(e.stress.iter().flat_map(|t| t.0))
+        .chain(p.sigma_i.iter().chain(sigma_j).copied())
+        .chain([s.energy.friction, s.energy.fracture, s.energy.plastic])
+        .chain([s.elastic_energy()])
+        .map(f64::to_bits)
+        .collect()
+    };
+    assert_eq!(one.pairs.len(), two.pairs.len());
+    assert_eq!(one.events, two.events);
+    assert_eq!(bits(&one), bits(&two));
+    // The two sides are still one value each, so the pairs can store them
+    // as one again; sides that differ cannot.
+    let mut joined = two.pairs.clone();
+    assert!(joined.join_sides() && !joined.two_sided());
+    let mut apart = two.pairs.clone();
+    apart.sigma_j[3] = f64::from_bits(apart.sigma_j[3].to_bits() + 1);
+    assert!(!apart.join_sides() && apart.two_sided());
+}

@@ -1,8 +1,9 @@
 //! The vectorized kernels of the step give the same bits in their AVX-512,
 //! AVX2 and baseline versions, on any number of threads, with every part of the law
 //! acting: two materials, plasticity, fracture with scatter, incubation,
-//! breaking pairs and contacts. (One test in its own binary: it switches
-//! the kernels' version for the whole process.)
+//! breaking pairs and contacts; and without plasticity, whose pairs store
+//! one value for both sides. (One test in its own binary: it switches the
+//! kernels' version for the whole process.)
 
 mod common;
 use common::*;
@@ -16,8 +17,9 @@ use mca_core::{Lattice, Simulation};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-/// The state after 300 steps, and the most pairs breaking at once.
-fn run(threads: usize, limit: Simd) -> (Simulation, usize) {
+/// The state after 300 steps, and the most pairs breaking at once (the
+/// soft material plastic if `plastic`).
+fn run(threads: usize, limit: Simd, plastic: bool) -> (Simulation, usize) {
     mca_core::kernels::limit_simd(limit);
     assert!(mca_core::kernels::simd_level() <= limit);
     let pool = rayon::ThreadPoolBuilder::new()
@@ -32,7 +34,7 @@ fn run(threads: usize, limit: Simd) -> (Simulation, usize) {
             [false; 3],
         );
         let mut soft = material(0.25);
-        soft.plasticity = Some(Nikolaevsky {
+        soft.plasticity = plastic.then_some(Nikolaevsky {
             yield_stress: 15e6,
             alpha: 0.2,
             dilatancy: 0.1,
@@ -110,18 +112,25 @@ fn bits(s: &Simulation) -> Vec<u64> {
 
 #[test]
 fn avx512_avx2_and_baseline_kernels_give_the_same_bits_on_any_thread_count() {
-    let (a, breaking) = run(1, Simd::Avx512);
-    let (b, _) = run(2, Simd::Avx2);
-    let (c, _) = run(2, Simd::Baseline);
-    mca_core::kernels::limit_simd(Simd::Avx512);
-    // Every branch of the law acted.
-    assert!(a.elements.plastic_strain.iter().any(|&ep| ep > 0.0));
-    assert!(a.broken_pairs > 50, "{} bonds broke", a.broken_pairs);
-    assert!(breaking > 0 && a.pairs.state.contains(&PairState::Contact));
-    assert!(a.energy.friction > 0.0 && a.energy.plastic > 0.0);
-    assert_eq!(a.pairs.len(), b.pairs.len());
-    for other in [&b, &c] {
-        assert_eq!(a.events, other.events);
-        assert_eq!(bits(&a), bits(other));
+    for plastic in [true, false] {
+        let (a, breaking) = run(1, Simd::Avx512, plastic);
+        let (b, _) = run(2, Simd::Avx2, plastic);
+        let (c, _) = run(2, Simd::Baseline, plastic);
+        mca_core::kernels::limit_simd(Simd::Avx512);
+        // Every branch of the law acted.
+        assert_eq!(
+            a.elements.plastic_strain.iter().any(|&ep| ep > 0.0),
+            plastic
+        );
+        assert_eq!(a.pairs.two_sided(), plastic);
+        assert!(a.broken_pairs > 50, "{} bonds broke", a.broken_pairs);
+        assert!(breaking > 0 && a.pairs.state.contains(&PairState::Contact));
+        assert!(a.energy.friction > 0.0);
+        assert_eq!(a.energy.plastic > 0.0, plastic);
+        assert_eq!(a.pairs.len(), b.pairs.len());
+        for other in [&b, &c] {
+            assert_eq!(a.events, other.events);
+            assert_eq!(bits(&a), bits(other));
+        }
     }
 }

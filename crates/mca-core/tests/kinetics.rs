@@ -113,7 +113,7 @@ fn breaking_pairs_lose_their_capacity_linearly_then_become_contacts() {
         let phi = 1.0 - (s.time - t0) / t_br;
         if phi > 0.0 {
             assert_eq!(s.pairs.state[k], PairState::Breaking);
-            let sig = 0.5 * (s.pairs.sigma_i[k] + s.pairs.sigma_j[k]);
+            let sig = s.pairs.mean_sides(k).0;
             let cap = phi * s.pairs.break_s0[k] as f64;
             // Still pulled, so the bond sits on its falling capacity.
             assert!(

@@ -72,9 +72,8 @@ fn a_pressure_on_every_face_gives_a_hydrostatic_state_and_books_its_work() {
             );
             if xi < 0.0 && xj > 0.0 || xi > 0.0 && xj < 0.0 {
                 let n = pr.rvec[k].normalize();
-                let force = pr.area[k]
-                    * (0.5 * (pr.sigma_i[k] + pr.sigma_j[k]) * n
-                        + 0.5 * (pr.tau_i[k] + pr.tau_j[k]));
+                let (sig, tau) = pr.mean_sides(k);
+                let force = pr.area[k] * (sig * n + tau);
                 f += force[ax] * if xi < 0.0 { 1.0 } else { -1.0 };
             }
         }

@@ -406,8 +406,8 @@ pub fn write_pairs(path: &Path, sim: &Simulation) -> std::io::Result<()> {
     let p = &sim.pairs;
     let points: Vec<[f64; 3]> = e.pos.iter().map(|x| x.to_array()).collect();
     // The fields worked out as they are written.
-    let normal = |k: usize| 0.5 * (p.sigma_i[k] + p.sigma_j[k]);
-    let shear = |k: usize| (0.5 * (p.tau_i[k] + p.tau_j[k])).length();
+    let normal = |k: usize| p.mean_sides(k).0;
+    let shear = |k: usize| p.mean_sides(k).1.length();
     let state = |k: usize| p.state[k] as u8;
     let periodic = |k: usize| (p.image[k] != [0, 0, 0]) as u8;
     let np = p.len();
