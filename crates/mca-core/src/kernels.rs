@@ -192,7 +192,8 @@ pub struct KinematicsOut<'a> {
     pub rvec: &'a mut [DVec3],
     /// Δr (output).
     pub dr: &'a mut [f64],
-    /// Length of the last step, replaced by the new one.
+    /// The new length (output; the length of the last step is that of
+    /// `rvec`'s old vector, the same bits).
     pub r: &'a mut [f64],
     /// Energy of the tangential equalization of unequal sides over the
     /// chunk (added to, as its [`chunk_sum`]; `None` where it is not booked:
@@ -277,7 +278,7 @@ fn kinematics_loop<const BOOK: bool, const TWO: bool>(inp: &KinematicsIn, out: K
         let rold = rvec[l];
         let r_new = rnew.length();
         // The length and normal of the last step.
-        let r_old = r[l];
+        let r_old = rold.length();
         let (n_old, n_new) = (unit(rold, r_old), unit(rnew, r_new));
         // F7: carry the stored shear with the pair's rotation (one rotation
         // for both sides), then the mean twist about the new normal, then
@@ -371,10 +372,10 @@ pub struct NormalIn<'a> {
     /// stress and the pair areas, for the energy of pulling the sides
     /// together.
     pub equalize: Option<(&'a [f64], &'a [f64])>,
-    /// With the pairs' current lengths and states: `sigma` is r σ for a
-    /// bond and 0 for any other pair instead (the mean corrector's
-    /// addends).
-    pub bond_lengths: Option<(&'a [f64], &'a [PairState])>,
+    /// With the pairs' states: `sigma` holds each pair's current length on
+    /// entry, and r σ for a bond and 0 for any other pair on return
+    /// instead of σ (the mean corrector's addends).
+    pub bond_lengths: Option<&'a [PairState]>,
 }
 
 kernel! {
@@ -394,8 +395,12 @@ fn normal_impl(inp: &NormalIn, sigma: &mut [f64], lost: &mut [f64]) {
     let (si, sj, dr) = (&inp.sigma_i[..len], &inp.sigma_j[..len], &inp.dr[..len]);
     let mut scratch = Scratch::lend();
     let lanes = scratch.lanes();
-    // Gather both elements' mean increments and constants.
-    let [dmi, dmj, gi, gj, di, dj, mbi, mbj, ..] = lanes;
+    // Gather both elements' mean increments and constants (and the
+    // lengths, which `sigma` holds on entry with `bond_lengths`).
+    let [dmi, dmj, gi, gj, di, dj, mbi, mbj, r, ..] = lanes;
+    if inp.bond_lengths.is_some() {
+        r[..len].copy_from_slice(sigma);
+    }
     for l in 0..len {
         let (i, j) = (pi[l] as usize, pj[l] as usize);
         dmi[l] = inp.dm[i];
@@ -429,7 +434,7 @@ fn normal_impl(inp: &NormalIn, sigma: &mut [f64], lost: &mut [f64]) {
         sigma[l] =
             crate::law::elastic::normal_split(si[l], sj[l], dr[l], dmi[l], dmj[l], &sp).sigma;
     }
-    if let Some((r, state)) = inp.bond_lengths {
+    if let Some(state) = inp.bond_lengths {
         let (r, state) = (&r[..len], &state[..len]);
         for l in 0..len {
             sigma[l] = if state[l] == PairState::Bonded {
@@ -467,10 +472,9 @@ pub struct GatherIn<'a> {
     pub w: &'a [f64],
     /// Contact areas.
     pub area: &'a [f64],
-    /// Current centre-to-centre vectors.
+    /// Current centre-to-centre vectors (their lengths are the current
+    /// lengths).
     pub rvec: &'a [DVec3],
-    /// Current lengths.
-    pub r: &'a [f64],
     /// Normal stress, side i.
     pub sigma_i: &'a [f64],
     /// Normal stress, side j.
@@ -537,7 +541,7 @@ fn love_term(qcs: f64, nn: DVec3, s: f64, t: DVec3) -> (DVec3, DVec3) {
 #[inline]
 pub fn element_sums(inp: &GatherIn, k: usize) -> ElementSums {
     let np = inp.area.len();
-    let (w, rvec, r, area) = (&inp.w[..2 * np], &inp.rvec[..np], &inp.r[..np], inp.area);
+    let (w, rvec, area) = (&inp.w[..2 * np], &inp.rvec[..np], inp.area);
     let (si, sj) = (&inp.sigma_i[..np], &inp.sigma_j[..np]);
     let (taui, tauj, state) = (&inp.tau_i[..np], &inp.tau_j[..np], &inp.state[..np]);
     // The factors ½ of the force, the torque and the Love sum's off-diagonal
@@ -548,10 +552,11 @@ pub fn element_sums(inp: &GatherIn, k: usize) -> ElementSums {
     for &c in &inp.inc[inp.inc_start[k] as usize..inp.inc_start[k + 1] as usize] {
         let q = (c >> 1) as usize;
         let side_j = c & 1 == 1;
-        let nn = unit(rvec[q], r[q]);
+        let r = rvec[q].length();
+        let nn = unit(rvec[q], r);
         let (ti, tj) = (taui[q], tauj[q]);
         // Current contact-point distance times area: w r.
-        let qcs = w[c as usize] * r[q];
+        let qcs = w[c as usize] * r;
         // Force on i is S (σ̄ n + τ̄) with the sides' means; on j its
         // opposite. Its torque about either centre is q n × S τ̄ (n × n = 0).
         let tsum = ti + tj;
@@ -617,14 +622,14 @@ fn terms_impl(inp: &GatherIn, b0: usize, len: usize, out: &mut PairTerms) {
     assert!(len <= SWEEP);
     let b = b0..b0 + len;
     let (w, area) = (&inp.w[2 * b0..2 * (b0 + len)], &inp.area[b.clone()]);
-    let (rvec, r) = (&inp.rvec[b.clone()], &inp.r[b.clone()]);
+    let rvec = &inp.rvec[b.clone()];
     let (si, sj) = (&inp.sigma_i[b.clone()], &inp.sigma_j[b.clone()]);
     let (taui, tauj) = (&inp.tau_i[b.clone()], &inp.tau_j[b.clone()]);
     let state = &inp.state[b];
     for l in 0..len {
         let side = [(si[l], taui[l], w[2 * l]), (sj[l], tauj[l], w[2 * l + 1])];
         let bonded = state[l] == PairState::Bonded;
-        pair_term(out, l, rvec[l], r[l], area[l], side, bonded);
+        pair_term(out, l, rvec[l], area[l], side, bonded);
     }
 }
 
@@ -638,22 +643,22 @@ fn terms_at_impl(inp: &GatherIn, at: &[u32], out: &mut PairTerms) {
             (inp.sigma_j[q], inp.tau_j[q], inp.w[2 * q + 1]),
         ];
         let bonded = inp.state[q] == PairState::Bonded;
-        pair_term(out, l, inp.rvec[q], inp.r[q], inp.area[q], side, bonded);
+        pair_term(out, l, inp.rvec[q], inp.area[q], side, bonded);
     }
 }
 
-/// Column `l` of [`PairTerms`] for a pair of centre vector `rvec`, length
-/// `r` and area `area`, with each side's (σ, τ, w), a bond if `bonded`.
+/// Column `l` of [`PairTerms`] for a pair of centre vector `rvec` and area
+/// `area`, with each side's (σ, τ, w), a bond if `bonded`.
 #[inline(always)]
 fn pair_term(
     out: &mut PairTerms,
     l: usize,
     rvec: DVec3,
-    r: f64,
     area: f64,
     side: [(f64, DVec3, f64); 2],
     bonded: bool,
 ) {
+    let r = rvec.length();
     let nn = unit(rvec, r);
     let [(si, ti, _), (sj, tj, _)] = side;
     let tsum = ti + tj;
@@ -882,7 +887,6 @@ mod tests {
             w: &w,
             area: &area,
             rvec: &rvec,
-            r: &r,
             sigma_i: &sigma_i,
             sigma_j: &sigma_j,
             tau_i: &tau_i,
@@ -1145,9 +1149,14 @@ mod tests {
                 sigma_j: &sigma_j,
                 dr: &dr,
                 equalize: None,
-                bond_lengths: lengths.then_some((&r[..], &state[..])),
+                bond_lengths: lengths.then_some(&state[..]),
             };
-            let mut sigma = vec![f64::NAN; CHUNK];
+            // With the lengths, they are what `sigma` holds on entry.
+            let mut sigma = if lengths {
+                r.clone()
+            } else {
+                vec![f64::NAN; CHUNK]
+            };
             normal_split(&inp, &mut sigma, &mut []);
             sigma
         };

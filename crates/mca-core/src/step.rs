@@ -139,10 +139,11 @@ pub struct Workspace {
     inc: Vec<u32>,
     /// Δr per pair.
     dr: Vec<f64>,
-    /// Current distance per pair.
-    r: Vec<f64>,
-    /// Per pair: the mean corrector's addend r σ_trial, the current length
-    /// times the trial normal stress, for a bond; 0 for any other pair.
+    /// Per pair: its current length r, from the pair kinematics to the
+    /// normal predictor; then the mean corrector's addend r σ_trial, the
+    /// length times the trial normal stress, for a bond, 0 for any other
+    /// pair. (Every other stage takes a length from `rvec`, with the same
+    /// bits.)
     trial: Vec<f64>,
     /// Mean-stress increment per element.
     dm: Vec<f64>,
@@ -263,7 +264,6 @@ impl Workspace {
         (self.inc_start, self.inc) =
             crate::geometry::incidence(n, np, |p| (pairs.i[p], pairs.j[p]));
         self.dr = vec![0.0; np];
-        self.r = pairs.rvec.iter().map(|v| v.length()).collect();
         self.trial = vec![0.0; np];
         self.dm = vec![0.0; n];
         self.plastic = if self.has_plasticity {
@@ -372,7 +372,6 @@ fn gather_in<'a>(ws: &'a Workspace, p: &'a Pairs) -> kernels::GatherIn<'a> {
         w: &ws.w,
         area: &p.area,
         rvec: &p.rvec,
-        r: &ws.r,
         sigma_i: &p.sigma_i,
         sigma_j,
         tau_i: &p.tau_i,
@@ -767,10 +766,11 @@ fn side_after_return((m, mean, old): (f64, f64, f64), s: f64, t: DVec3) -> (f64,
 /// contact-point distance times area, as [`kernels::element_sums`] takes
 /// them.
 #[inline(always)]
-fn bond_geometry(rvec: &[DVec3], r: &[f64], area: &[f64], w: &[f64], c: u32) -> (DVec3, f64, f64) {
+fn bond_geometry(rvec: &[DVec3], area: &[f64], w: &[f64], c: u32) -> (DVec3, f64, f64) {
     let q = (c >> 1) as usize;
     let s_area = if c & 1 == 1 { -area[q] } else { area[q] };
-    (kernels::unit(rvec[q], r[q]), s_area, w[c as usize] * r[q])
+    let r = rvec[q].length();
+    (kernels::unit(rvec[q], r), s_area, w[c as usize] * r)
 }
 
 /// The change of an element's force and torque, before their factors ½ in
@@ -1189,7 +1189,7 @@ impl Simulation {
             side_chunks(&mut p.tau_j, chunks),
             p.rvec.par_chunks_mut(CHUNK),
             ws.dr.par_chunks_mut(CHUNK),
-            ws.r.par_chunks_mut(CHUNK),
+            ws.trial.par_chunks_mut(CHUNK),
             booked.par_iter_mut(),
         )
             .into_par_iter()
@@ -1237,7 +1237,7 @@ impl Simulation {
         let mat = &self.elements.material;
         let p = &self.pairs;
         let ws = &mut self.ws;
-        let (dr, r, dm, consts) = (&ws.dr, &ws.r, &ws.dm, &ws.consts);
+        let (dr, dm, consts) = (&ws.dr, &ws.dm, &ws.consts);
         ws.trial
             .par_chunks_mut(CHUNK)
             .with_min_len(MIN_CHUNKS)
@@ -1257,8 +1257,9 @@ impl Simulation {
                     dr: &dr[k0..],
                     equalize: None,
                     // What the mean corrector adds (so that it looks up
-                    // neither the state nor the length of a pair).
-                    bond_lengths: Some((&r[k0..], &p.state[k0..])),
+                    // neither the state nor the length of a pair): `tr`
+                    // holds the lengths now.
+                    bond_lengths: Some(&p.state[k0..]),
                 };
                 kernels::normal_split(&inp, tr, &mut []);
             });
@@ -1319,7 +1320,7 @@ impl Simulation {
         let bond_means_in = self.ws.has_plasticity.then_some(&bond_means[..]);
         let p = &mut self.pairs;
         let ws = &self.ws;
-        let (dr, dm, r, consts) = (&ws.dr, &ws.dm, &ws.r, &ws.consts);
+        let (dr, dm, consts) = (&ws.dr, &ws.dm, &ws.consts);
         let bond_mean = |k: usize| {
             if plane {
                 (1.0 + consts[mat[k] as usize].nu) * bt[k] / 3.0
@@ -1328,6 +1329,7 @@ impl Simulation {
             }
         };
         let (pi, pj, qi, qj, state, area) = (&p.i, &p.j, &p.q_i, &p.q_j, &p.state, &p.area);
+        let rvec = &p.rvec;
         let (p_t0, p_s0, p_tau0) = (&p.break_t0, &p.break_s0, &p.break_tau0);
         // The energies the chunks book: plastic (the pulling together of
         // unequal sides, only with plasticity), friction and the K3 cap (0
@@ -1434,7 +1436,7 @@ impl Simulation {
                             let (_, _, mi, mj) = ends();
                             let (a, b) = (&consts[mi as usize], &consts[mj as usize]);
                             let r0 = qi[k] + qj[k];
-                            let h = r[k] - r0;
+                            let h = rvec[k].length() - r0;
                             if h < 0.0 {
                                 // Two half-lengths in series.
                                 let ec =
@@ -1815,7 +1817,7 @@ impl Simulation {
         // order of its visits, as are the sums of the energies the
         // corrections remove. That gives the bits of one visit after
         // another, for any number of runs.
-        let (w, r) = (&self.ws.w[..], &self.ws.r[..]);
+        let w = &self.ws.w[..];
         let lowest = &self.ws.lowest[..];
         let m = yielded.len();
         let first = |t: usize| m * t / runs;
@@ -1839,7 +1841,6 @@ impl Simulation {
                 w,
                 area,
                 rvec,
-                r,
                 sigma_i: sigma_i.all(),
                 sigma_j: sigma_j.all(),
                 tau_i: tau_i.all(),
@@ -1874,7 +1875,6 @@ impl Simulation {
                         tau_i.prefetch(k);
                         tau_j.prefetch(k);
                         prefetch(rvec, k);
-                        prefetch(r, k);
                         prefetch(area, k);
                         prefetch(w, c as usize);
                         prefetch(qi, k);
@@ -1905,7 +1905,7 @@ impl Simulation {
                     };
                     if let Some((to, ret, c, s0, t0)) = one_yielded {
                         if state[k] == PairState::Bonded {
-                            let at = bond_geometry(rvec, r, area, w, c);
+                            let at = bond_geometry(rvec, area, w, c);
                             let change = force_change(ret, s0, t0, at);
                             if own(to) {
                                 // SAFETY: `to` is owned: later runs leave
@@ -2230,7 +2230,7 @@ impl Simulation {
         );
         let r0 = p.q_i[k] + p.q_j[k];
         let ec = r0 / (p.q_i[k] / ci.contact_modulus + p.q_j[k] / cj.contact_modulus);
-        let scale = self.ws.r[k] / (1.0 + sig / ec) / r0;
+        let scale = p.rvec[k].length() / (1.0 + sig / ec) / r0;
         p.q_i[k] *= scale;
         p.q_j[k] *= scale;
         // The side weights S q/r⁰ as `Workspace::rebuild` computes them, so
@@ -2495,7 +2495,10 @@ mod tests {
                     let (mut f, mut m) = (0.0, 0.0);
                     for &c in &ws.inc[ws.inc_start[k] as usize..ws.inc_start[k + 1] as usize] {
                         let q = (c >> 1) as usize;
-                        let (t, r) = (p.tau_i[q].length() + p.tau_j[q].length(), ws.r[q]);
+                        let (t, r) = (
+                            p.tau_i[q].length() + p.tau_j[q].length(),
+                            p.rvec[q].length(),
+                        );
                         f += p.area[q] * (p.sigma_i[q].abs() + p.sigma_j[q].abs() + t);
                         m += ws.w[c as usize] * r * t;
                     }
