@@ -235,12 +235,14 @@ impl Simulation {
             el.mass[k] = m;
             el.inertia[k] = jf * m * d * d;
         }
-        let mut pairs = Pairs::from_bonds(&bonds);
-        for b in bonds.iter() {
-            el.bonds0[b.i as usize] += 1;
-            el.bonds0[b.j as usize] += 1;
+        let mut pairs = match bonds {
+            std::borrow::Cow::Borrowed(bonds) => Pairs::from_bonds(bonds),
+            std::borrow::Cow::Owned(bonds) => Pairs::from_bond_list(bonds),
+        };
+        for (&i, &j) in pairs.i.iter().zip(&pairs.j) {
+            el.bonds0[i as usize] += 1;
+            el.bonds0[j as usize] += 1;
         }
-        drop(bonds);
         // Scatter of pair strengths, one draw per pair in pair order.
         for (m, mat) in materials.iter().enumerate() {
             if let Some(f) = &mat.fracture {

@@ -303,6 +303,46 @@ impl Pairs {
         }
     }
 
+    /// [`Pairs::from_bonds`], taking the bonds and freeing them as the
+    /// pairs fill: the bonds are turned round in place, then taken from
+    /// the end in blocks, each block's room given back (a large list's
+    /// memory is a mapping of its own, which shrinks in place) before the
+    /// pairs' columns grow by as much. So the set-up holds the bonds or
+    /// the pairs' copy of them, not both (together they were its peak).
+    pub fn from_bond_list(mut bonds: Vec<crate::specimen::Bond>) -> Pairs {
+        /// Bonds per block: 4 Mi bytes of them.
+        const BLOCK: usize = (4 << 20) / std::mem::size_of::<crate::specimen::Bond>();
+        let n = bonds.len();
+        let mut p = Pairs {
+            sigma_i: vec![0.0; n],
+            tau_i: vec![DVec3::ZERO; n],
+            state: vec![PairState::Bonded; n],
+            ..Pairs::default()
+        };
+        p.i.reserve_exact(n);
+        p.j.reserve_exact(n);
+        p.image.reserve_exact(n);
+        p.area.reserve_exact(n);
+        p.q_i.reserve_exact(n);
+        p.q_j.reserve_exact(n);
+        p.rvec.reserve_exact(n);
+        bonds.reverse();
+        while !bonds.is_empty() {
+            let from = bonds.len().saturating_sub(BLOCK);
+            for b in bonds.drain(from..).rev() {
+                p.i.push(b.i);
+                p.j.push(b.j);
+                p.image.push(b.image);
+                p.area.push(b.area);
+                p.q_i.push(b.q_i);
+                p.q_j.push(b.q_j);
+                p.rvec.push(b.rvec);
+            }
+            bonds.shrink_to_fit();
+        }
+        p
+    }
+
     /// Append a stress-free bonded pair (to both sides' stresses where they
     /// are stored apart).
     #[allow(clippy::too_many_arguments)]
@@ -374,5 +414,27 @@ mod tests {
         }
         let all = |p: &Pairs| format!("{p:?}");
         assert_eq!(all(&Pairs::from_bonds(&bonds)), all(&pushed));
+    }
+
+    /// `from_bond_list` makes the pairs of `from_bonds`, over blocks of
+    /// bonds and the part of one (more bonds than a block of 4 MiB holds).
+    #[test]
+    fn pairs_from_a_bond_list_are_those_from_the_bonds() {
+        let n = 3 * (4 << 20) / std::mem::size_of::<Bond>() / 2;
+        let bonds: Vec<Bond> = (0..n as u32)
+            .map(|k| Bond {
+                i: k,
+                j: k.wrapping_mul(7) % n as u32,
+                image: [(k % 3) as i8 - 1, 0, (k % 2) as i8],
+                area: 1e-6 + 1e-12 * k as f64,
+                q_i: 0.4e-3 + 1e-10 * k as f64,
+                q_j: 0.6e-3 - 1e-10 * k as f64,
+                rvec: DVec3::new(1e-3, 1e-9 * k as f64, -0.2e-3),
+            })
+            .collect();
+        let want = Pairs::from_bonds(&bonds);
+        let got = Pairs::from_bond_list(bonds);
+        assert_eq!(got.len(), n);
+        assert_eq!(format!("{got:?}"), format!("{want:?}"));
     }
 }
