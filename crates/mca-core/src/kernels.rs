@@ -171,7 +171,7 @@ pub struct KinematicsIn<'a> {
     pub i: &'a [u32],
     /// Second elements.
     pub j: &'a [u32],
-    /// Periodic images.
+    /// Periodic images (empty where every pair's is [0, 0, 0]).
     pub image: &'a [[i8; 3]],
     /// q⁰_ij.
     pub q_i: &'a [f64],
@@ -227,7 +227,8 @@ fn kinematics_impl(inp: &KinematicsIn, out: KinematicsOut) {
 fn kinematics_loop<const BOOK: bool, const TWO: bool>(inp: &KinematicsIn, out: KinematicsOut) {
     let len = out.tau_i.len();
     assert!(len <= CHUNK);
-    let (pi, pj, img) = (&inp.i[..len], &inp.j[..len], &inp.image[..len]);
+    let (pi, pj) = (&inp.i[..len], &inp.j[..len]);
+    let img = (!inp.image.is_empty()).then(|| &inp.image[..len]);
     let (qi, qj, area) = (&inp.q_i[..len], &inp.q_j[..len], &inp.area[..len]);
     let KinematicsOut {
         tau_i,
@@ -251,8 +252,8 @@ fn kinematics_loop<const BOOK: bool, const TWO: bool>(inp: &KinematicsIn, out: K
     for l in 0..len {
         let (i, j) = (pi[l] as usize, pj[l] as usize);
         let mut x = inp.pos[j] - inp.pos[i];
-        if img[l] != [0, 0, 0] {
-            x += inp.cell.image_offset(img[l]);
+        if let Some(im) = img.map(|img| img[l]).filter(|&im| im != [0, 0, 0]) {
+            x += inp.cell.image_offset(im);
         }
         let (oi, oj) = (inp.omega[i], inp.omega[j]);
         for c in 0..3 {

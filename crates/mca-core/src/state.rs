@@ -140,7 +140,8 @@ pub struct Pairs {
     pub i: Vec<u32>,
     /// Second element.
     pub j: Vec<u32>,
-    /// Periodic image of `j`, in cell vectors.
+    /// Periodic image of `j`, in cell vectors; empty while every pair's is
+    /// [0, 0, 0] (no pair crosses a periodic boundary: [`Pairs::image_of`]).
     pub image: Vec<[i8; 3]>,
     /// Contact area S_ij [m²] (length × thickness in 2D), frozen.
     pub area: Vec<f64>,
@@ -214,6 +215,11 @@ impl Pairs {
         } else {
             (&self.sigma_i, &self.tau_i)
         }
+    }
+
+    /// The periodic image of pair `k`'s element j.
+    pub fn image_of(&self, k: usize) -> [i8; 3] {
+        self.image.get(k).copied().unwrap_or([0; 3])
     }
 
     /// The sides' means σ̄ and **τ̄** of pair `k` (spec F15).
@@ -291,7 +297,11 @@ impl Pairs {
         Pairs {
             i: bonds.iter().map(|b| b.i).collect(),
             j: bonds.iter().map(|b| b.j).collect(),
-            image: bonds.iter().map(|b| b.image).collect(),
+            image: if bonds.iter().any(|b| b.image != [0; 3]) {
+                bonds.iter().map(|b| b.image).collect()
+            } else {
+                Vec::new()
+            },
             area: bonds.iter().map(|b| b.area).collect(),
             q_i: bonds.iter().map(|b| b.q_i).collect(),
             q_j: bonds.iter().map(|b| b.q_j).collect(),
@@ -321,7 +331,10 @@ impl Pairs {
         };
         p.i.reserve_exact(n);
         p.j.reserve_exact(n);
-        p.image.reserve_exact(n);
+        let images = bonds.iter().any(|b| b.image != [0; 3]);
+        if images {
+            p.image.reserve_exact(n);
+        }
         p.area.reserve_exact(n);
         p.q_i.reserve_exact(n);
         p.q_j.reserve_exact(n);
@@ -332,7 +345,9 @@ impl Pairs {
             for b in bonds.drain(from..).rev() {
                 p.i.push(b.i);
                 p.j.push(b.j);
-                p.image.push(b.image);
+                if images {
+                    p.image.push(b.image);
+                }
                 p.area.push(b.area);
                 p.q_i.push(b.q_i);
                 p.q_j.push(b.q_j);
@@ -356,9 +371,12 @@ impl Pairs {
         q_j: f64,
         rvec: DVec3,
     ) {
+        if image != [0; 3] || !self.image.is_empty() {
+            self.image.resize(self.len(), [0; 3]);
+            self.image.push(image);
+        }
         self.i.push(i);
         self.j.push(j);
-        self.image.push(image);
         self.area.push(area);
         self.q_i.push(q_i);
         self.q_j.push(q_j);
@@ -436,5 +454,39 @@ mod tests {
         let got = Pairs::from_bond_list(bonds);
         assert_eq!(got.len(), n);
         assert_eq!(format!("{got:?}"), format!("{want:?}"));
+    }
+
+    /// The pairs store no images while every pair's is [0, 0, 0], and all
+    /// of them from the first that is not; `image_of` reads either.
+    #[test]
+    fn images_are_stored_from_the_first_pair_across_a_boundary() {
+        let bond = |k: u32, image: [i8; 3]| Bond {
+            i: k,
+            j: k + 1,
+            image,
+            area: 1e-6,
+            q_i: 0.5e-3,
+            q_j: 0.5e-3,
+            rvec: DVec3::new(1e-3, 0.0, 0.0),
+        };
+        let inside: Vec<Bond> = (0..4).map(|k| bond(k, [0; 3])).collect();
+        let mut p = Pairs::from_bond_list(inside.clone());
+        assert!(p.image.is_empty() && Pairs::from_bonds(&inside).image.is_empty());
+        let b = bond(4, [0, -1, 0]);
+        p.push_bond(b.i, b.j, b.image, b.area, b.q_i, b.q_j, b.rvec);
+        p.push_bond(5, 6, [0; 3], 1e-6, 0.5e-3, 0.5e-3, b.rvec);
+        assert_eq!(p.image.len(), 6);
+        let images: Vec<[i8; 3]> = (0..6).map(|k| p.image_of(k)).collect();
+        let mut want = vec![[0; 3]; 6];
+        want[4] = [0, -1, 0];
+        assert_eq!(images, want);
+        p.retain(&[true, false, true, true, true, false]);
+        let images: Vec<[i8; 3]> = (0..p.len()).map(|k| p.image_of(k)).collect();
+        assert_eq!(images, [[0; 3], [0; 3], [0; 3], [0, -1, 0]]);
+        let mut across = inside;
+        across[2].image = [1, 0, 0];
+        let p = Pairs::from_bond_list(across.clone());
+        assert_eq!(p.image, Pairs::from_bonds(&across).image);
+        assert_eq!(p.image_of(2), [1, 0, 0]);
     }
 }

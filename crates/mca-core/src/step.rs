@@ -1074,9 +1074,9 @@ impl Simulation {
                     .filter_map(|&c| {
                         let k = (c >> 1) as usize;
                         let (other, image) = if c & 1 == 0 {
-                            (p.j[k], p.image[k])
+                            (p.j[k], p.image_of(k))
                         } else {
-                            (p.i[k], p.image[k].map(|v| -v))
+                            (p.i[k], p.image_of(k).map(|v| -v))
                         };
                         (other == j && image == im).then_some(c >> 1)
                     })
@@ -1175,7 +1175,7 @@ impl Simulation {
             dt: self.dt,
             i: &p.i[k0..],
             j: &p.j[k0..],
-            image: &p.image[k0..],
+            image: p.image.get(k0..).unwrap_or_default(),
             q_i: &p.q_i[k0..],
             q_j: &p.q_j[k0..],
             area: &p.area[k0..],
@@ -2605,7 +2605,7 @@ mod tests {
         };
         let keys = |p: &Pairs| -> Vec<_> {
             (0..p.len())
-                .map(|k| key(p.i[k], p.j[k], p.image[k]))
+                .map(|k| key(p.i[k], p.j[k], p.image_of(k)))
                 .collect()
         };
         // Move the second element of a contact out of its reach, to just

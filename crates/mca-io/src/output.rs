@@ -409,7 +409,7 @@ pub fn write_pairs(path: &Path, sim: &Simulation) -> std::io::Result<()> {
     let normal = |k: usize| p.mean_sides(k).0;
     let shear = |k: usize| p.mean_sides(k).1.length();
     let state = |k: usize| p.state[k] as u8;
-    let periodic = |k: usize| (p.image[k] != [0, 0, 0]) as u8;
+    let periodic = |k: usize| (p.image_of(k) != [0, 0, 0]) as u8;
     let np = p.len();
     let piece = Piece {
         points: &points,

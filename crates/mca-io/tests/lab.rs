@@ -419,7 +419,13 @@ fn builds_at_several_rates_build_their_specimen_once() {
         let bonds: Vec<_> = (0..p.len())
             .map(|k| {
                 (
-                    p.i[k], p.j[k], p.image[k], p.area[k], p.q_i[k], p.q_j[k], p.rvec[k],
+                    p.i[k],
+                    p.j[k],
+                    p.image_of(k),
+                    p.area[k],
+                    p.q_i[k],
+                    p.q_j[k],
+                    p.rvec[k],
                 )
             })
             .collect();
