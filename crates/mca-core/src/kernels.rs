@@ -153,6 +153,38 @@ pub(crate) fn unit(rvec: DVec3, r: f64) -> DVec3 {
     rvec * (1.0 / r)
 }
 
+/// The side weights S q⁰/r⁰ of the volumetric and Love sums, worked out
+/// from the pairs' areas and contact-point distances (r⁰ = q⁰_ij + q⁰_ji)
+/// where they are needed, with the arithmetic that once stored them.
+#[derive(Clone, Copy)]
+pub struct Weights<'a> {
+    /// Contact areas.
+    pub area: &'a [f64],
+    /// q⁰_ij.
+    pub q_i: &'a [f64],
+    /// q⁰_ji.
+    pub q_j: &'a [f64],
+}
+
+impl Weights<'_> {
+    /// Both sides' weights of pair `q`: S q⁰_ij / r⁰ and S q⁰_ji / r⁰.
+    #[inline(always)]
+    pub fn sides(&self, q: usize) -> (f64, f64) {
+        let (a, qi, qj) = (self.area[q], self.q_i[q], self.q_j[q]);
+        let r0 = qi + qj;
+        (a * qi / r0, a * qj / r0)
+    }
+
+    /// The weight of incidence `c` (pair × 2 + side).
+    #[inline(always)]
+    pub fn of(&self, c: u32) -> f64 {
+        let q = (c >> 1) as usize;
+        let (a, qi, qj) = (self.area[q], self.q_i[q], self.q_j[q]);
+        let side = if c & 1 == 1 { qj } else { qi };
+        a * side / (qi + qj)
+    }
+}
+
 /// Inputs of the pair-kinematics kernel for one chunk of pairs.
 pub struct KinematicsIn<'a> {
     /// Element positions.
@@ -469,8 +501,8 @@ pub struct GatherIn<'a> {
     pub inc_start: &'a [u32],
     /// CSR incidence: pair index × 2 + side (0 = i, 1 = j).
     pub inc: &'a [u32],
-    /// Side weights S q⁰/r⁰, indexed like `inc` (pair × 2 + side).
-    pub w: &'a [f64],
+    /// Side weights S q⁰/r⁰.
+    pub w: Weights<'a>,
     /// Contact areas.
     pub area: &'a [f64],
     /// Current centre-to-centre vectors (their lengths are the current
@@ -542,7 +574,7 @@ fn love_term(qcs: f64, nn: DVec3, s: f64, t: DVec3) -> (DVec3, DVec3) {
 #[inline]
 pub fn element_sums(inp: &GatherIn, k: usize) -> ElementSums {
     let np = inp.area.len();
-    let (w, rvec, area) = (&inp.w[..2 * np], &inp.rvec[..np], inp.area);
+    let (w, rvec, area) = (inp.w, &inp.rvec[..np], inp.area);
     let (si, sj) = (&inp.sigma_i[..np], &inp.sigma_j[..np]);
     let (taui, tauj, state) = (&inp.tau_i[..np], &inp.tau_j[..np], &inp.state[..np]);
     // The factors ½ of the force, the torque and the Love sum's off-diagonal
@@ -557,7 +589,7 @@ pub fn element_sums(inp: &GatherIn, k: usize) -> ElementSums {
         let nn = unit(rvec[q], r);
         let (ti, tj) = (taui[q], tauj[q]);
         // Current contact-point distance times area: w r.
-        let qcs = w[c as usize] * r;
+        let qcs = w.of(c) * r;
         // Force on i is S (σ̄ n + τ̄) with the sides' means; on j its
         // opposite. Its torque about either centre is q n × S τ̄ (n × n = 0).
         let tsum = ti + tj;
@@ -622,13 +654,14 @@ kernel! {
 fn terms_impl(inp: &GatherIn, b0: usize, len: usize, out: &mut PairTerms) {
     assert!(len <= SWEEP);
     let b = b0..b0 + len;
-    let (w, area) = (&inp.w[2 * b0..2 * (b0 + len)], &inp.area[b.clone()]);
+    let area = &inp.area[b.clone()];
     let rvec = &inp.rvec[b.clone()];
     let (si, sj) = (&inp.sigma_i[b.clone()], &inp.sigma_j[b.clone()]);
     let (taui, tauj) = (&inp.tau_i[b.clone()], &inp.tau_j[b.clone()]);
     let state = &inp.state[b];
     for l in 0..len {
-        let side = [(si[l], taui[l], w[2 * l]), (sj[l], tauj[l], w[2 * l + 1])];
+        let (wi, wj) = inp.w.sides(b0 + l);
+        let side = [(si[l], taui[l], wi), (sj[l], tauj[l], wj)];
         let bonded = state[l] == PairState::Bonded;
         pair_term(out, l, rvec[l], area[l], side, bonded);
     }
@@ -639,9 +672,10 @@ fn terms_at_impl(inp: &GatherIn, at: &[u32], out: &mut PairTerms) {
     assert!(at.len() <= SWEEP);
     for (l, &q) in at.iter().enumerate() {
         let q = q as usize;
+        let (wi, wj) = inp.w.sides(q);
         let side = [
-            (inp.sigma_i[q], inp.tau_i[q], inp.w[2 * q]),
-            (inp.sigma_j[q], inp.tau_j[q], inp.w[2 * q + 1]),
+            (inp.sigma_i[q], inp.tau_i[q], wi),
+            (inp.sigma_j[q], inp.tau_j[q], wj),
         ];
         let bonded = inp.state[q] == PairState::Bonded;
         pair_term(out, l, inp.rvec[q], inp.area[q], side, bonded);
@@ -862,11 +896,14 @@ mod tests {
         };
         let (sigma_i, sigma_j) = (s(5e6), s(5e6));
         let area: Vec<f64> = s(1e-6).iter().map(|a| a.abs()).collect();
-        let w: Vec<f64> = s(1e-6)
-            .iter()
-            .map(|a| a.abs())
-            .chain(s(1e-6).iter().map(|a| a.abs()))
-            .collect();
+        let q_i: Vec<f64> = s(1e-3).iter().map(|a| a.abs()).collect();
+        let q_j: Vec<f64> = s(1e-3).iter().map(|a| a.abs()).collect();
+        let weights = Weights {
+            area: &area,
+            q_i: &q_i,
+            q_j: &q_j,
+        };
+        let w: Vec<f64> = (0..2 * np as u32).map(|c| weights.of(c)).collect();
         let r: Vec<f64> = rvec.iter().map(|x| x.length()).collect();
         let state: Vec<PairState> = (0..np)
             .map(|p| {
@@ -885,7 +922,7 @@ mod tests {
         let inp = GatherIn {
             inc_start: &inc_start,
             inc: &inc,
-            w: &w,
+            w: weights,
             area: &area,
             rvec: &rvec,
             sigma_i: &sigma_i,

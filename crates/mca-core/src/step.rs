@@ -151,9 +151,6 @@ pub struct Workspace {
     /// Per-element result of the plastic return: (M, σ'_mean, σ*_mean), or
     /// None if the element stayed elastic (empty without plasticity).
     plastic: Vec<Option<(f64, f64, f64)>>,
-    /// Side weights in the volumetric and Love sums, indexed like `inc`:
-    /// S q⁰_ij / r⁰ at 2 × pair, S q⁰_ji / r⁰ at 2 × pair + 1.
-    w: Vec<f64>,
     /// Stage timers.
     pub timers: StageTimers,
     /// Cell list of the contact search.
@@ -274,15 +271,6 @@ impl Workspace {
 
         self.lowest.clear();
         self.sorted = (1..np).find(|&p| pairs.i[p] < pairs.i[p - 1]).unwrap_or(np);
-        let r0 = |p: usize| pairs.q_i[p] + pairs.q_j[p];
-        self.w = (0..np)
-            .flat_map(|p| {
-                [
-                    pairs.area[p] * pairs.q_i[p] / r0(p),
-                    pairs.area[p] * pairs.q_j[p] / r0(p),
-                ]
-            })
-            .collect();
     }
 
     fn is_stale(&self, el: &Elements, pairs: &Pairs) -> bool {
@@ -295,12 +283,17 @@ impl Workspace {
 /// contacts and breaking pairs out (spec F13b; the mean corrector's, F13c,
 /// leaves them out through its addends, which are 0 for them).
 #[inline(always)]
-fn bonded_sum(incs: &[u32], state: &[PairState], w: &[f64], value: impl Fn(usize) -> f64) -> f64 {
+fn bonded_sum(
+    incs: &[u32],
+    state: &[PairState],
+    w: kernels::Weights,
+    value: impl Fn(usize) -> f64,
+) -> f64 {
     let mut s = 0.0;
     for &c in incs {
         let q = (c >> 1) as usize;
         if state[q] == PairState::Bonded {
-            s += w[c as usize] * value(q);
+            s += w.of(c) * value(q);
         }
     }
     s
@@ -362,6 +355,15 @@ fn set_j<T>(j: &mut Option<&mut [T]>, l: usize, v: T) {
     }
 }
 
+/// The pairs' side weights ([`kernels::Weights`]).
+fn weights(p: &Pairs) -> kernels::Weights<'_> {
+    kernels::Weights {
+        area: &p.area,
+        q_i: &p.q_i,
+        q_j: &p.q_j,
+    }
+}
+
 /// What the element gather and the pair sweep read: the incidence lists
 /// and the pair state after the stress update.
 fn gather_in<'a>(ws: &'a Workspace, p: &'a Pairs) -> kernels::GatherIn<'a> {
@@ -369,7 +371,7 @@ fn gather_in<'a>(ws: &'a Workspace, p: &'a Pairs) -> kernels::GatherIn<'a> {
     kernels::GatherIn {
         inc_start: &ws.inc_start,
         inc: &ws.inc,
-        w: &ws.w,
+        w: weights(p),
         area: &p.area,
         rvec: &p.rvec,
         sigma_i: &p.sigma_i,
@@ -766,11 +768,11 @@ fn side_after_return((m, mean, old): (f64, f64, f64), s: f64, t: DVec3) -> (f64,
 /// contact-point distance times area, as [`kernels::element_sums`] takes
 /// them.
 #[inline(always)]
-fn bond_geometry(rvec: &[DVec3], area: &[f64], w: &[f64], c: u32) -> (DVec3, f64, f64) {
+fn bond_geometry(rvec: &[DVec3], area: &[f64], w: kernels::Weights, c: u32) -> (DVec3, f64, f64) {
     let q = (c >> 1) as usize;
     let s_area = if c & 1 == 1 { -area[q] } else { area[q] };
     let r = rvec[q].length();
-    (kernels::unit(rvec[q], r), s_area, w[c as usize] * r)
+    (kernels::unit(rvec[q], r), s_area, w.of(c) * r)
 }
 
 /// The change of an element's force and torque, before their factors ½ in
@@ -1220,7 +1222,7 @@ impl Simulation {
         let state = &self.pairs.state[..];
         let ws = &mut self.ws;
         let (start, inc, dr, consts) = (&ws.inc_start[..], &ws.inc[..], &ws.dr[..], &ws.consts[..]);
-        let (w, vol, mat) = (&ws.w[..], &e.volume[..], &e.material[..]);
+        let (w, vol, mat) = (weights(&self.pairs), &e.volume[..], &e.material[..]);
         ws.dm
             .par_iter_mut()
             .with_min_len(MIN_LEN)
@@ -1271,7 +1273,8 @@ impl Simulation {
         let plane = self.dimension == Dimension::PlaneStrain;
         let ws = &mut self.ws;
         let (start, inc, trial) = (&ws.inc_start[..], &ws.inc[..], &ws.trial[..]);
-        let (w, consts, vol, bt) = (&ws.w[..], &ws.consts[..], &e.volume[..], &e.bond_trace[..]);
+        let w = weights(&self.pairs);
+        let (consts, vol, bt) = (&ws.consts[..], &e.volume[..], &e.bond_trace[..]);
         ws.dm
             .par_iter_mut()
             .with_min_len(MIN_LEN)
@@ -1281,8 +1284,7 @@ impl Simulation {
                 // `bonded_sum`: a pair that is not a bond adds w · 0 = +0,
                 // which leaves the sum's bits (it starts at +0).
                 let incs = &inc[start[k] as usize..start[k + 1] as usize];
-                let s =
-                    (incs.iter()).fold(0.0, |s, &c| s + w[c as usize] * trial[(c >> 1) as usize]);
+                let s = (incs.iter()).fold(0.0, |s, &c| s + w.of(c) * trial[(c >> 1) as usize]);
                 // The increment of the bonds' own Love mean: contacts are
                 // left out of both ends (spec F13b/F13c), otherwise an
                 // opening crack would pump tension into the remaining bonds.
@@ -1817,7 +1819,11 @@ impl Simulation {
         // order of its visits, as are the sums of the energies the
         // corrections remove. That gives the bits of one visit after
         // another, for any number of runs.
-        let w = &self.ws.w[..];
+        let w = kernels::Weights {
+            area: &p.area,
+            q_i: &p.q_i,
+            q_j: &p.q_j,
+        };
         let lowest = &self.ws.lowest[..];
         let m = yielded.len();
         let first = |t: usize| m * t / runs;
@@ -1876,7 +1882,6 @@ impl Simulation {
                         tau_j.prefetch(k);
                         prefetch(rvec, k);
                         prefetch(area, k);
-                        prefetch(w, c as usize);
                         prefetch(qi, k);
                         prefetch(qj, k);
                     }
@@ -2233,11 +2238,6 @@ impl Simulation {
         let scale = p.rvec[k].length() / (1.0 + sig / ec) / r0;
         p.q_i[k] *= scale;
         p.q_j[k] *= scale;
-        // The side weights S q/r⁰ as `Workspace::rebuild` computes them, so
-        // that a rebuilt workspace (a resumed run) holds the same bits.
-        let r0 = p.q_i[k] + p.q_j[k];
-        self.ws.w[2 * k] = p.area[k] * p.q_i[k] / r0;
-        self.ws.w[2 * k + 1] = p.area[k] * p.q_j[k] / r0;
         let two = p.two_sided();
         p.sigma_i[k] = sig;
         if two {
@@ -2500,7 +2500,7 @@ mod tests {
                             p.rvec[q].length(),
                         );
                         f += p.area[q] * (p.sigma_i[q].abs() + p.sigma_j[q].abs() + t);
-                        m += ws.w[c as usize] * r * t;
+                        m += weights(p).of(c) * r * t;
                     }
                     (f, m)
                 };
