@@ -58,6 +58,13 @@ impl Scratch {
     }
 }
 
+/// Give this thread its kernels' lanes now, if it has none: a thread
+/// otherwise takes them (24 KiB, once) at its first kernel call, which in
+/// a pool may come at any step (for a caller that counts allocations).
+pub fn prepare_thread() {
+    drop(Scratch::lend());
+}
+
 impl Drop for Scratch {
     fn drop(&mut self) {
         let lanes = self.0.take();

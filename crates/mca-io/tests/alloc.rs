@@ -60,6 +60,9 @@ fn quiet_steps(
     sim: &mut mca_core::Simulation,
 ) -> (usize, usize) {
     let (mut quiet, mut changed) = (0, 0);
+    // Every thread's kernel lanes first: a thread that took no chunk in
+    // the first step would take them at its first chunk, at any step.
+    pool.broadcast(|_| mca_core::kernels::prepare_thread());
     pool.install(|| {
         // A step in the pool first: the pool's threads and the scratch of a
         // parallel step take their room.
