@@ -289,9 +289,9 @@ impl Pairs {
 
     /// The stress-free bonded pairs of `bonds`: the pairs that
     /// [`Pairs::push_bond`] would make of them one by one, with each column
-    /// allocated once, at its size (the stress columns are zero pages
-    /// until the first step writes them, which keeps the peak of a large
-    /// set-up to the bonds and the pairs' geometry).
+    /// allocated once, at its size (the normal stresses are zero pages
+    /// until the first step writes them; the shear vectors and the states
+    /// are written here).
     pub fn from_bonds(bonds: &[crate::specimen::Bond]) -> Pairs {
         let n = bonds.len();
         Pairs {
