@@ -177,9 +177,8 @@ impl Weights<'_> {
     /// Both sides' weights of pair `q`: S q⁰_ij / r⁰ and S q⁰_ji / r⁰.
     #[inline(always)]
     pub fn sides(&self, q: usize) -> (f64, f64) {
-        let (a, qi, qj) = (self.area[q], self.q_i[q], self.q_j[q]);
-        let r0 = qi + qj;
-        (a * qi / r0, a * qj / r0)
+        let c = 2 * q as u32;
+        (self.of(c), self.of(c + 1))
     }
 
     /// The weight of incidence `c` (pair × 2 + side).

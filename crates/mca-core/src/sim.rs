@@ -159,7 +159,7 @@ impl Simulation {
         material_of: Vec<u16>,
         time_step_factor: f64,
     ) -> Result<Simulation, SimError> {
-        let bonds = std::borrow::Cow::Borrowed(&specimen.bonds[..]);
+        let bonds = specimen.bonds.clone();
         Self::assemble(specimen, bonds, materials, material_of, time_step_factor)
     }
 
@@ -172,13 +172,13 @@ impl Simulation {
         material_of: Vec<u16>,
         time_step_factor: f64,
     ) -> Result<Simulation, SimError> {
-        let bonds = std::borrow::Cow::Owned(std::mem::take(&mut specimen.bonds));
+        let bonds = std::mem::take(&mut specimen.bonds);
         Self::assemble(specimen, bonds, materials, material_of, time_step_factor)
     }
 
     fn assemble(
         specimen: &Specimen,
-        bonds: std::borrow::Cow<[crate::specimen::Bond]>,
+        bonds: Vec<crate::specimen::Bond>,
         materials: Vec<Material>,
         material_of: Vec<u16>,
         time_step_factor: f64,
@@ -235,10 +235,7 @@ impl Simulation {
             el.mass[k] = m;
             el.inertia[k] = jf * m * d * d;
         }
-        let mut pairs = match bonds {
-            std::borrow::Cow::Borrowed(bonds) => Pairs::from_bonds(bonds),
-            std::borrow::Cow::Owned(bonds) => Pairs::from_bond_list(bonds),
-        };
+        let mut pairs = Pairs::from_bonds(bonds);
         for (&i, &j) in pairs.i.iter().zip(&pairs.j) {
             el.bonds0[i as usize] += 1;
             el.bonds0[j as usize] += 1;

@@ -291,35 +291,13 @@ impl Pairs {
     /// [`Pairs::push_bond`] would make of them one by one, with each column
     /// allocated once, at its size (the normal stresses are zero pages
     /// until the first step writes them; the shear vectors and the states
-    /// are written here).
-    pub fn from_bonds(bonds: &[crate::specimen::Bond]) -> Pairs {
-        let n = bonds.len();
-        Pairs {
-            i: bonds.iter().map(|b| b.i).collect(),
-            j: bonds.iter().map(|b| b.j).collect(),
-            image: if bonds.iter().any(|b| b.image != [0; 3]) {
-                bonds.iter().map(|b| b.image).collect()
-            } else {
-                Vec::new()
-            },
-            area: bonds.iter().map(|b| b.area).collect(),
-            q_i: bonds.iter().map(|b| b.q_i).collect(),
-            q_j: bonds.iter().map(|b| b.q_j).collect(),
-            rvec: bonds.iter().map(|b| b.rvec).collect(),
-            sigma_i: vec![0.0; n],
-            tau_i: vec![DVec3::ZERO; n],
-            state: vec![PairState::Bonded; n],
-            ..Pairs::default()
-        }
-    }
-
-    /// [`Pairs::from_bonds`], taking the bonds and freeing them as the
-    /// pairs fill: the bonds are turned round in place, then taken from
-    /// the end in blocks, each block's room given back (a large list's
-    /// memory is a mapping of its own, which shrinks in place) before the
-    /// pairs' columns grow by as much. So the set-up holds the bonds or
-    /// the pairs' copy of them, not both (together they were its peak).
-    pub fn from_bond_list(mut bonds: Vec<crate::specimen::Bond>) -> Pairs {
+    /// are written here). The bonds are freed as the pairs fill: they are
+    /// turned round in place, then taken from the end in blocks, each
+    /// block's room given back (a large list's memory is a mapping of its
+    /// own, which shrinks in place) before the pairs' columns grow by as
+    /// much. So a set-up holds the bonds or the pairs' copy of them, not
+    /// both (together they were its peak).
+    pub fn from_bonds(mut bonds: Vec<crate::specimen::Bond>) -> Pairs {
         /// Bonds per block: 4 Mi bytes of them.
         const BLOCK: usize = (4 << 20) / std::mem::size_of::<crate::specimen::Bond>();
         let n = bonds.len();
@@ -431,11 +409,11 @@ mod tests {
             pushed.push_bond(b.i, b.j, b.image, b.area, b.q_i, b.q_j, b.rvec);
         }
         let all = |p: &Pairs| format!("{p:?}");
-        assert_eq!(all(&Pairs::from_bonds(&bonds)), all(&pushed));
+        assert_eq!(all(&Pairs::from_bonds(bonds.clone())), all(&pushed));
     }
 
-    /// `from_bond_list` makes the pairs of `from_bonds`, over blocks of
-    /// bonds and the part of one (more bonds than a block of 4 MiB holds).
+    /// `from_bonds` makes the pushed pairs over blocks of bonds and the
+    /// part of one too (more bonds than a block of 4 MiB holds).
     #[test]
     fn pairs_from_a_bond_list_are_those_from_the_bonds() {
         let n = 3 * (4 << 20) / std::mem::size_of::<Bond>() / 2;
@@ -450,8 +428,11 @@ mod tests {
                 rvec: DVec3::new(1e-3, 1e-9 * k as f64, -0.2e-3),
             })
             .collect();
-        let want = Pairs::from_bonds(&bonds);
-        let got = Pairs::from_bond_list(bonds);
+        let mut want = Pairs::default();
+        for b in &bonds {
+            want.push_bond(b.i, b.j, b.image, b.area, b.q_i, b.q_j, b.rvec);
+        }
+        let got = Pairs::from_bonds(bonds);
         assert_eq!(got.len(), n);
         assert_eq!(format!("{got:?}"), format!("{want:?}"));
     }
@@ -470,8 +451,8 @@ mod tests {
             rvec: DVec3::new(1e-3, 0.0, 0.0),
         };
         let inside: Vec<Bond> = (0..4).map(|k| bond(k, [0; 3])).collect();
-        let mut p = Pairs::from_bond_list(inside.clone());
-        assert!(p.image.is_empty() && Pairs::from_bonds(&inside).image.is_empty());
+        let mut p = Pairs::from_bonds(inside.clone());
+        assert!(p.image.is_empty());
         let b = bond(4, [0, -1, 0]);
         p.push_bond(b.i, b.j, b.image, b.area, b.q_i, b.q_j, b.rvec);
         p.push_bond(5, 6, [0; 3], 1e-6, 0.5e-3, 0.5e-3, b.rvec);
@@ -485,8 +466,8 @@ mod tests {
         assert_eq!(images, [[0; 3], [0; 3], [0; 3], [0, -1, 0]]);
         let mut across = inside;
         across[2].image = [1, 0, 0];
-        let p = Pairs::from_bond_list(across.clone());
-        assert_eq!(p.image, Pairs::from_bonds(&across).image);
+        let p = Pairs::from_bonds(across.clone());
+        assert_eq!(p.image, across.iter().map(|b| b.image).collect::<Vec<_>>());
         assert_eq!(p.image_of(2), [1, 0, 0]);
     }
 }

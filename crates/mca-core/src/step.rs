@@ -1184,8 +1184,8 @@ impl Simulation {
         };
         let book = ws.has_plasticity;
         let booked = &mut ws.scratch.sums;
-        booked.resize(p.len().div_ceil(CHUNK), [0.0; 3]);
         let chunks = p.len().div_ceil(CHUNK);
+        booked.resize(chunks, [0.0; 3]);
         (
             p.tau_i.par_chunks_mut(CHUNK),
             side_chunks(&mut p.tau_j, chunks),
