@@ -500,6 +500,183 @@ fn normal_impl(inp: &NormalIn, sigma: &mut [f64], lost: &mut [f64]) {
     }
 }
 
+/// What [`contact_law`] reads of one chunk of pairs.
+pub struct ContactIn<'a> {
+    /// The pairs' states: the law acts on the contacts only.
+    pub state: &'a [PairState],
+    /// First elements of the chunk's pairs.
+    pub i: &'a [u32],
+    /// Second elements.
+    pub j: &'a [u32],
+    /// Element materials.
+    pub material: &'a [u16],
+    /// Elastic constants per material.
+    pub consts: &'a [ElasticConstants],
+    /// q⁰_ij (a contact's half reference lengths).
+    pub q_i: &'a [f64],
+    /// q⁰_ji.
+    pub q_j: &'a [f64],
+    /// Contact areas.
+    pub area: &'a [f64],
+    /// Current centre-to-centre vectors.
+    pub rvec: &'a [DVec3],
+}
+
+/// The stresses of one chunk of pairs that [`contact_law`] replaces (a
+/// contact's only), and the energy it dissipates.
+pub struct ContactOut<'a> {
+    /// Normal stress, side i.
+    pub sigma_i: &'a mut [f64],
+    /// Normal stress, side j (`None` where the sides are one:
+    /// [`crate::state::Pairs::two_sided`]).
+    pub sigma_j: Option<&'a mut [f64]>,
+    /// Tangential stress after the pair kinematics, side i; the law's on
+    /// return.
+    pub tau_i: &'a mut [DVec3],
+    /// Tangential stress, side j (`None` with `sigma_j`).
+    pub tau_j: Option<&'a mut [DVec3]>,
+    /// The energy each pair's Coulomb slip dissipates (+0 for a pair that
+    /// does not slip and for any other than a contact, so that the sum in
+    /// pair order has the bits of the sum over the slips alone).
+    pub friction: &'a mut [f64],
+}
+
+kernel! {
+    /// The contact law (spec §1.11) of the contacts of a chunk: two
+    /// half-lengths in series in compression, σ = E_c h / r⁰ with overlap h
+    /// < 0 (E_c = r⁰ / (q⁰_ij / E_i + q⁰_ji / E_j)), and nothing in
+    /// separation; the mean shear capped at μ |σ| (Coulomb slip, which
+    /// dissipates S q/(2G) |τ*|² f (1 − f) per side with f = cap / |τ̄*|).
+    /// The contacts are listed first, so that the vectorized loop works
+    /// out only theirs; the other pairs are left as they are.
+    contact_law => contact_impl(inp: &ContactIn, out: ContactOut)
+}
+
+#[inline(always)]
+fn contact_impl(inp: &ContactIn, out: ContactOut) {
+    assert_eq!(out.sigma_j.is_some(), out.tau_j.is_some());
+    if out.tau_j.is_some() {
+        contact_loop::<true>(inp, out)
+    } else {
+        contact_loop::<false>(inp, out)
+    }
+}
+
+/// A contact's reference length q⁰_ij + q⁰_ji and its overlap h (< 0 in
+/// compression, where the contact law acts) at centre vector `rvec`.
+#[inline(always)]
+pub(crate) fn overlap(q_i: f64, q_j: f64, rvec: DVec3) -> (f64, f64) {
+    let r0 = q_i + q_j;
+    (r0, rvec.length() - r0)
+}
+
+/// The contact law of one pair of half-lengths q⁰, area, centre vector and
+/// sides' shear, between elements of contact moduli `e`, friction
+/// coefficients `mu` and shear moduli `g`: its normal stress, both sides'
+/// shear and the energy its slip dissipates (+0 where it does not slip).
+#[inline(always)]
+pub(crate) fn contact_stress(
+    (q_i, q_j, area): (f64, f64, f64),
+    rvec: DVec3,
+    (ti, tj): (DVec3, DVec3),
+    [e_i, e_j, mu_i, mu_j, g_i, g_j]: [f64; 6],
+) -> (f64, DVec3, DVec3, f64) {
+    // In separation nothing; in compression the stress, and the shear
+    // scaled to the cap where it slips. (Written with branches, so that a
+    // scalar loop skips what it need not work out; the vectorized loop of
+    // [`contact_law`] works out all and selects.)
+    let (r0, h) = overlap(q_i, q_j, rvec);
+    if h < 0.0 {
+        // Two half-lengths in series.
+        let ec = r0 / (q_i / e_i + q_j / e_j);
+        let sig = ec * h / r0;
+        let mu = 0.5 * (mu_i + mu_j);
+        let cap = mu * sig.abs();
+        let t = (0.5 * (ti + tj)).length();
+        if t > cap {
+            let f = if t > 0.0 { cap / t } else { 0.0 };
+            // Coulomb slip dissipates τ_new·Δl_slip: with the side
+            // compliance q/(2G) that is S q/(2G) |τ*|² f (1 − f) per side
+            // (the predictor τ* itself never did work).
+            let w = f * (1.0 - f) * area;
+            let q_g =
+                q_i * ti.length_squared() / (2.0 * g_i) + q_j * tj.length_squared() / (2.0 * g_j);
+            (sig, ti * f, tj * f, w * q_g)
+        } else {
+            (sig, ti, tj, 0.0)
+        }
+    } else {
+        (0.0, DVec3::ZERO, DVec3::ZERO, 0.0)
+    }
+}
+
+/// The loop of [`contact_law`], with side j's stresses apart if `TWO`
+/// (otherwise side i's are both sides').
+#[inline(always)]
+fn contact_loop<const TWO: bool>(inp: &ContactIn, out: ContactOut) {
+    let len = out.sigma_i.len();
+    assert!(len <= CHUNK);
+    let (state, rvec, area) = (&inp.state[..len], &inp.rvec[..len], &inp.area[..len]);
+    let (qi, qj) = (&inp.q_i[..len], &inp.q_j[..len]);
+    let ContactOut {
+        sigma_i,
+        sigma_j,
+        tau_i,
+        tau_j,
+        friction,
+    } = out;
+    let side = if TWO { len } else { 0 };
+    let (sigma_j, tau_i, tau_j, friction) = (
+        &mut sigma_j.unwrap_or_default()[..side],
+        &mut tau_i[..len],
+        &mut tau_j.unwrap_or_default()[..side],
+        &mut friction[..len],
+    );
+    let mut scratch = Scratch::lend();
+    let lanes = scratch.lanes();
+    // Both elements' contact moduli, friction coefficients and shear moduli.
+    let [ei, ej, mi, mj, gi, gj, ..] = lanes;
+    if let [one] = inp.consts {
+        ei[..len].fill(one.contact_modulus);
+        ej[..len].fill(one.contact_modulus);
+        mi[..len].fill(one.friction);
+        mj[..len].fill(one.friction);
+        gi[..len].fill(one.g);
+        gj[..len].fill(one.g);
+    } else {
+        let (pi, pj) = (&inp.i[..len], &inp.j[..len]);
+        for l in 0..len {
+            let (a, b) = (
+                &inp.consts[inp.material[pi[l] as usize] as usize],
+                &inp.consts[inp.material[pj[l] as usize] as usize],
+            );
+            (ei[l], ej[l], mi[l], mj[l], gi[l], gj[l]) = (
+                a.contact_modulus,
+                b.contact_modulus,
+                a.friction,
+                b.friction,
+                a.g,
+                b.g,
+            );
+        }
+    }
+    for l in 0..len {
+        let (ti, tj) = (tau_i[l], if TWO { tau_j[l] } else { tau_i[l] });
+        let c = [ei[l], ej[l], mi[l], mj[l], gi[l], gj[l]];
+        let (s, a, b, e) = contact_stress((qi[l], qj[l], area[l]), rvec[l], (ti, tj), c);
+        // Every pair's values stored, the old ones where it is no contact
+        // (a select rather than a branch, so that the loop vectorizes).
+        let contact = state[l] == PairState::Contact;
+        sigma_i[l] = if contact { s } else { sigma_i[l] };
+        tau_i[l] = if contact { a } else { tau_i[l] };
+        if TWO {
+            sigma_j[l] = if contact { s } else { sigma_j[l] };
+            tau_j[l] = if contact { b } else { tau_j[l] };
+        }
+        friction[l] = if contact { e } else { 0.0 };
+    }
+}
+
 /// Inputs of the element gather: the incidence lists and the pair state
 /// after the step's stress update.
 pub struct GatherIn<'a> {
@@ -1209,6 +1386,165 @@ mod tests {
             let want = if l % 2 == 0 { r[l] * plain[l] } else { 0.0 };
             assert!(plain[l] != 0.0, "pair {l}: a zero stress proves nothing");
             assert_eq!(addends[l].to_bits(), want.to_bits(), "pair {l}");
+        }
+    }
+
+    /// The contacts' law over a chunk (vectorized, every pair worked out
+    /// and the contacts' kept) gives each contact the bits of the law of
+    /// one ([`contact_stress`], which the step runs contact by contact in a
+    /// chunk of few), with one value for both sides and with two, one
+    /// material and two; leaves every other pair as it was; and follows
+    /// the closed forms: nothing apart, σ = E_c h / r⁰ in compression, the
+    /// shear kept below the cap μ|σ| and scaled onto it above, with the
+    /// slip's energy S q/(2G) |τ*|² f (1 − f) per side.
+    #[test]
+    fn the_contacts_law_over_a_chunk_has_the_bits_of_the_law_of_one() {
+        let soft = constants();
+        let stiff = ElasticConstants {
+            g: 30e9,
+            contact_modulus: 70e9,
+            friction: 0.3,
+            ..soft
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        let len = CHUNK - 3;
+        let (mut q_i, mut q_j, mut area) = (vec![], vec![], vec![]);
+        let (mut rvec, mut tau_i, mut tau_j, mut state) = (vec![], vec![], vec![], vec![]);
+        let unit = |rng: &mut ChaCha8Rng| {
+            DVec3::new(
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+            )
+            .normalize()
+        };
+        for l in 0..len {
+            let (qi, qj) = (rng.gen_range(4e-4..6e-4), rng.gen_range(4e-4..6e-4));
+            // Apart, in compression, and in compression with a shear well
+            // above any cap, in turn.
+            let strain = [1e-3, -1e-3, -1e-4][l % 3];
+            let n = unit(&mut rng);
+            let shear = n.cross(unit(&mut rng)) * [1e5, 1e5, 1e8][l % 3];
+            q_i.push(qi);
+            q_j.push(qj);
+            area.push(rng.gen_range(1e-7..2e-7));
+            rvec.push(n * (qi + qj) * (1.0 + strain));
+            tau_i.push(shear);
+            tau_j.push(shear * rng.gen_range(0.5..1.5));
+            // Two in three pairs are contacts (a chunk the kernel takes).
+            state.push(if l % 7 < 2 {
+                PairState::Bonded
+            } else {
+                PairState::Contact
+            });
+        }
+        let contacts = state.iter().filter(|&&s| s == PairState::Contact).count();
+        assert!(2 * contacts >= len);
+        let (i, j): (Vec<u32>, Vec<u32>) = (0..len as u32).map(|l| (l % 5, (l + 2) % 5)).unzip();
+        let sigma: Vec<f64> = (0..len).map(|l| l as f64 + 0.5).collect();
+        for (materials, two) in [
+            (vec![soft], false),
+            (vec![soft, stiff], true),
+            (vec![soft, stiff], false),
+        ] {
+            let material: Vec<u16> = (0..5).map(|e| (e % materials.len()) as u16).collect();
+            let inp = ContactIn {
+                state: &state,
+                i: &i,
+                j: &j,
+                material: &material,
+                consts: &materials,
+                q_i: &q_i,
+                q_j: &q_j,
+                area: &area,
+                rvec: &rvec,
+            };
+            let (mut si, mut sj) = (sigma.clone(), sigma.clone());
+            let (mut ti, mut tj) = (tau_i.clone(), tau_j.clone());
+            let mut friction = vec![f64::NAN; len];
+            contact_law(
+                &inp,
+                ContactOut {
+                    sigma_i: &mut si,
+                    sigma_j: two.then_some(&mut sj[..]),
+                    tau_i: &mut ti,
+                    tau_j: two.then_some(&mut tj[..]),
+                    friction: &mut friction,
+                },
+            );
+            let mut regimes = [0; 3];
+            for l in 0..len {
+                if state[l] != PairState::Contact {
+                    assert_eq!(
+                        (si[l], sj[l], ti[l], tj[l]),
+                        (sigma[l], sigma[l], tau_i[l], tau_j[l])
+                    );
+                    assert_eq!(friction[l].to_bits(), 0, "pair {l}");
+                    continue;
+                }
+                let (a, b) = (
+                    materials[material[i[l] as usize] as usize],
+                    materials[material[j[l] as usize] as usize],
+                );
+                let c = [
+                    a.contact_modulus,
+                    b.contact_modulus,
+                    a.friction,
+                    b.friction,
+                    a.g,
+                    b.g,
+                ];
+                let side_j = if two { tau_j[l] } else { tau_i[l] };
+                let one = contact_stress((q_i[l], q_j[l], area[l]), rvec[l], (tau_i[l], side_j), c);
+                let got = (si[l], ti[l], if two { tj[l] } else { ti[l] }, friction[l]);
+                let bits = |(s, t, u, e): (f64, DVec3, DVec3, f64)| {
+                    [s, t.x, t.y, t.z, u.x, u.y, u.z, e].map(f64::to_bits)
+                };
+                assert_eq!(bits(got), bits(one), "pair {l}");
+                if two {
+                    assert_eq!(sj[l].to_bits(), si[l].to_bits());
+                } else {
+                    assert_eq!((sj[l], tj[l]), (sigma[l], tau_j[l]), "side j is not stored");
+                }
+                // The closed forms.
+                let r0 = q_i[l] + q_j[l];
+                let h = rvec[l].length() - r0;
+                let (s, t, u, e) = got;
+                if h >= 0.0 {
+                    assert_eq!((s, t, u, e), (0.0, DVec3::ZERO, DVec3::ZERO, 0.0));
+                    regimes[0] += 1;
+                    continue;
+                }
+                let ec = r0 / (q_i[l] / a.contact_modulus + q_j[l] / b.contact_modulus);
+                assert!(
+                    (s - ec * h / r0).abs() <= 1e-12 * s.abs() && s < 0.0,
+                    "pair {l}"
+                );
+                let cap = 0.5 * (a.friction + b.friction) * s.abs();
+                let before = (0.5 * (tau_i[l] + side_j)).length();
+                let after = (0.5 * (t + u)).length();
+                if before <= cap {
+                    assert_eq!((t, u, e), (tau_i[l], side_j, 0.0));
+                    regimes[1] += 1;
+                } else {
+                    let f = cap / before;
+                    assert!(
+                        (after - cap).abs() <= 1e-12 * cap,
+                        "pair {l}: |τ̄| {after} cap {cap}"
+                    );
+                    let want = f
+                        * (1.0 - f)
+                        * area[l]
+                        * (q_i[l] * tau_i[l].length_squared() / (2.0 * a.g)
+                            + q_j[l] * side_j.length_squared() / (2.0 * b.g));
+                    assert!((e - want).abs() <= 1e-12 * want && e > 0.0, "pair {l}");
+                    regimes[2] += 1;
+                }
+            }
+            assert!(
+                regimes.iter().all(|&n| n > 20),
+                "apart, stuck, slipping: {regimes:?}"
+            );
         }
     }
 

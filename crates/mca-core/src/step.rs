@@ -1337,6 +1337,7 @@ impl Simulation {
         // unequal sides, only with plasticity), friction and the K3 cap (0
         // where no contact or breaking pair acts).
         let book_plastic = ws.has_plasticity;
+        let any_contact = self.contacts > 0;
         let booked = &mut scratch.sums;
         let chunks = state.len().div_ceil(CHUNK);
         booked.resize(chunks, [0.0; 3]);
@@ -1375,6 +1376,35 @@ impl Simulation {
                     bond_lengths: None,
                 };
                 kernels::normal_split(&inp, &mut bond[..len], &mut lost[..len]);
+                let states = &state[k0..k0 + len];
+                // A chunk of mostly contacts takes their law vectorized
+                // (the energies of the slips summed after, in pair order);
+                // any other one contact by contact.
+                let dense = any_contact
+                    && 2 * states.iter().filter(|&&s| s == PairState::Contact).count() >= len;
+                if dense {
+                    let mut slipped = [0.0f64; CHUNK];
+                    let inp = kernels::ContactIn {
+                        state: states,
+                        i: &pi[k0..],
+                        j: &pj[k0..],
+                        material: mat,
+                        consts,
+                        q_i: &qi[k0..],
+                        q_j: &qj[k0..],
+                        area: &area[k0..],
+                        rvec: &rvec[k0..],
+                    };
+                    let out = kernels::ContactOut {
+                        sigma_i: si,
+                        sigma_j: sj.as_deref_mut(),
+                        tau_i: taui,
+                        tau_j: tauj.as_deref_mut(),
+                        friction: &mut slipped[..len],
+                    };
+                    kernels::contact_law(&inp, out);
+                    friction = slipped[..len].iter().fold(friction, |f, &e| f + e);
+                }
                 for l in 0..len {
                     let k = k0 + l;
                     // The elements and materials of a pair, which a bond's
@@ -1383,7 +1413,7 @@ impl Simulation {
                         let (i, j) = (pi[k] as usize, pj[k] as usize);
                         (i, j, mat[i], mat[j])
                     };
-                    match state[k] {
+                    match states[l] {
                         PairState::Bonded => {
                             // Sides left unequal by a one-sided plastic
                             // correction are pulled together by the split;
@@ -1393,6 +1423,7 @@ impl Simulation {
                             set_j(&mut sj, l, bond[l]);
                         }
                         PairState::Breaking => {
+                            lost[l] = 0.0;
                             let (i, j, mi, mj) = ends();
                             // K3: the bond law, then its capacity capped by
                             // φ = 1 − (t − t₀)/t_br: σ̄ ≤ φσ₀ (compression
@@ -1431,45 +1462,30 @@ impl Simulation {
                                 set_j(&mut tauj, l, tj * f);
                             }
                             cap += energy;
-                            lost[l] = 0.0;
                         }
                         PairState::Contact => {
                             lost[l] = 0.0;
+                            if dense {
+                                continue;
+                            }
                             let (_, _, mi, mj) = ends();
                             let (a, b) = (&consts[mi as usize], &consts[mj as usize]);
-                            let r0 = qi[k] + qj[k];
-                            let h = rvec[k].length() - r0;
-                            if h < 0.0 {
-                                // Two half-lengths in series.
-                                let ec =
-                                    r0 / (qi[k] / a.contact_modulus + qj[k] / b.contact_modulus);
-                                let sig = ec * h / r0;
-                                si[l] = sig;
-                                set_j(&mut sj, l, sig);
-                                let mu = 0.5 * (a.friction + b.friction);
-                                let tj = of_j(&tauj, taui, l);
-                                let tbar = 0.5 * (taui[l] + tj);
-                                let cap = mu * sig.abs();
-                                let t = tbar.length();
-                                if t > cap {
-                                    let f = if t > 0.0 { cap / t } else { 0.0 };
-                                    // Coulomb slip dissipates τ_new·Δl_slip:
-                                    // with the side compliance q/(2G) that is
-                                    // S q/(2G) |τ*|² f (1 − f) per side (the
-                                    // predictor τ* itself never did work).
-                                    let w = f * (1.0 - f) * area[k];
-                                    friction += w
-                                        * (qi[k] * taui[l].length_squared() / (2.0 * a.g)
-                                            + qj[k] * tj.length_squared() / (2.0 * b.g));
-                                    taui[l] *= f;
-                                    set_j(&mut tauj, l, tj * f);
-                                }
-                            } else {
-                                si[l] = 0.0;
-                                set_j(&mut sj, l, 0.0);
-                                taui[l] = DVec3::ZERO;
-                                set_j(&mut tauj, l, DVec3::ZERO);
-                            }
+                            let c = [
+                                a.contact_modulus,
+                                b.contact_modulus,
+                                a.friction,
+                                b.friction,
+                                a.g,
+                                b.g,
+                            ];
+                            let t = (taui[l], of_j(&tauj, taui, l));
+                            let (s, ta, tb, e) =
+                                kernels::contact_stress((qi[k], qj[k], area[k]), rvec[k], t, c);
+                            si[l] = s;
+                            set_j(&mut sj, l, s);
+                            taui[l] = ta;
+                            set_j(&mut tauj, l, tb);
+                            friction += e;
                         }
                     }
                 }
