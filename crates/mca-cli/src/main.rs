@@ -932,7 +932,11 @@ fn check(
         }
         .map_err(|e| bad_input(e.to_string()))
     };
+    // The run builds the same specimen, pairs (and bars) first: this
+    // build's time is its set-up's.
+    let clock = std::time::Instant::now();
     let built = build(options)?;
+    let setup = clock.elapsed().as_secs_f64();
     if let Some(t) = &built.test {
         refuse_flags(t.params.kind, rates.is_some(), velocities.is_some())?;
     }
@@ -1071,6 +1075,8 @@ fn check(
     // The cost: a few steps of this very scenario, timed on this machine.
     // On a pool of the run's threads, as `mca run` steps.
     let mut probe = built.plan.sim;
+    let inelastic =
+        (probe.materials.iter()).any(|m| m.plasticity.is_some() || m.fracture.is_some());
     let (rate, steps) = throughput(&mut probe, threads as usize)?;
     let time = |element_steps: f64| wall_time(element_steps / rate);
     let measured = format!(
@@ -1090,6 +1096,17 @@ fn check(
             time(element_steps)
         ),
     }
+    if inelastic {
+        // The probe steps the specimen before anything yields or cracks.
+        println!(
+            "  once it yields or cracks a step costs up to {INELASTIC_COST:.0}× more (BENCHMARKS.md: the inelastic cases against the elastic one): up to about {}",
+            time(INELASTIC_COST * element_steps)
+        );
+    }
+    println!(
+        "set-up: about {} (this check's build of the same specimen and pairs)",
+        wall_time(setup)
+    );
     if let (Some((swept, list)), Some(test)) = (swept, &test) {
         let runs = |v: f64| build(swept.options(v, options));
         check_sweep(
@@ -1104,6 +1121,12 @@ fn check(
     println!("ok");
     Ok(())
 }
+
+/// How many times an elastic step's time a step costs at most once the
+/// specimen yields or cracks: the plasticity-and-fracture, kinetic and
+/// fragmenting cases of BENCHMARKS.md step at 0.5–0.7 of the elastic
+/// case's rate.
+const INELASTIC_COST: f64 = 2.0;
 
 /// A wall time of `seconds` for humans: in s (or ms) up to two minutes,
 /// then in minutes up to two hours, then in hours.

@@ -112,6 +112,49 @@ fn check_prints_derived_quantities() {
     }
 }
 
+/// The cost estimate measures the first steps, before anything yields or
+/// cracks: for a material that can, it gives the bound of a step that has,
+/// twice the time; and it gives the set-up's time, measured by its own
+/// build.
+#[test]
+fn check_bounds_the_cost_of_an_inelastic_run_and_gives_the_set_up() {
+    let line = |s: &str, key: &str| -> Option<String> {
+        s.lines().find(|l| l.contains(key)).map(str::to_string)
+    };
+    let seconds = |l: &str, after: &str| -> f64 {
+        let v = l
+            .split(after)
+            .nth(1)
+            .unwrap()
+            .split_whitespace()
+            .collect::<Vec<_>>();
+        let x: f64 = v[0].parse().unwrap();
+        match v[1] {
+            "s" => x,
+            "ms" => x * 1e-3,
+            "min" => x * 60.0,
+            u => panic!("unit {u} in {l}"),
+        }
+    };
+    for (example, inelastic) in [
+        ("examples/concrete-kinetic.toml", true),
+        ("examples/elastic-compression.toml", false),
+    ] {
+        let o = mca_ok(&["check", example]);
+        let s = String::from_utf8_lossy(&o.stdout).to_string();
+        let cost = line(&s, "estimated cost: ").unwrap();
+        let bound = line(&s, "once it yields or cracks a step costs up to 2× more");
+        assert_eq!(bound.is_some(), inelastic, "{example}:\n{s}");
+        if let Some(bound) = bound {
+            let (a, b) = (seconds(&cost, " about "), seconds(&bound, "up to about "));
+            assert!((b / a - 2.0).abs() < 0.01, "{a} s, bound {b} s");
+        }
+        let setup = line(&s, "set-up: about ").unwrap();
+        assert!(setup.ends_with("(this check's build of the same specimen and pairs)"));
+        assert!(seconds(&setup, "set-up: about ") > 0.0);
+    }
+}
+
 #[test]
 fn an_existing_output_directory_is_not_overwritten_without_force() {
     let tmp = tempfile::tempdir().unwrap();
