@@ -225,11 +225,6 @@ struct Scratch {
     /// The stress, force, torque and bonded trace of the elements a
     /// gather of some elements works out.
     regathered: Vec<(Sym, DVec3, DVec3, f64)>,
-    /// The contact search's pairs found, the index of the pair each
-    /// already is (or none), and which pairs stay.
-    searched: Vec<(u32, u32, [i8; 3])>,
-    existing: Vec<u32>,
-    keep: Vec<bool>,
 }
 
 /// What the fracture check of a chunk of pairs lists: its nucleations, and
@@ -1023,7 +1018,7 @@ impl Simulation {
     /// The pairs of elements closer than (d_i + d_j)/2 + skin, each once
     /// with i < j and its nearest image, sorted by (i, j, image): the cell
     /// list rebuilt on the current positions and searched.
-    fn search_pairs(&mut self, found: &mut Vec<(u32, u32, [i8; 3])>) {
+    fn search_pairs(&mut self) -> Vec<(u32, u32, [i8; 3])> {
         let e = &self.elements;
         let dmax = e.size.iter().fold(0.0f64, |m, v| m.max(*v));
         let skin = self.skin;
@@ -1033,10 +1028,11 @@ impl Simulation {
             .cells
             .rebuild(&e.pos, dmax + skin, self.cell.periodic, period);
         let size = &e.size;
-        found.clear();
+        let mut found = Vec::new();
         self.ws
             .cells
-            .pairs_within(&e.pos, |i, j| 0.5 * (size[i] + size[j]) + skin, found);
+            .pairs_within(&e.pos, |i, j| 0.5 * (size[i] + size[j]) + skin, &mut found);
+        found
     }
 
     /// Neighbour update (spec §1.11, §1.13): when an element has moved more
@@ -1044,8 +1040,7 @@ impl Simulation {
     /// list: pairs of elements closer than (d_i + d_j)/2 + skin that are not
     /// paired yet become (inactive) contacts, and contacts farther apart are
     /// dropped. New pairs are appended in the search's sorted order, so the
-    /// pair list stays independent of the thread count. A search that
-    /// changes no pair allocates nothing once its lists have their room.
+    /// pair list stays independent of the thread count.
     fn update_contacts(&mut self) {
         let e = &self.elements;
         let half = 0.5 * self.skin;
@@ -1062,13 +1057,7 @@ impl Simulation {
             return;
         }
         self.ws.timers.searches += 1;
-        let scratch = &mut self.ws.scratch;
-        let (mut found, mut existing, mut keep) = (
-            std::mem::take(&mut scratch.searched),
-            std::mem::take(&mut scratch.existing),
-            std::mem::take(&mut scratch.keep),
-        );
-        self.search_pairs(&mut found);
+        let found = self.search_pairs();
         // The existing pair of each found one (the search reports i < j),
         // looked up in the incidence list of i: a pair whose other end, seen
         // from i, is j across the same image. Should there be two, the later
@@ -1077,15 +1066,13 @@ impl Simulation {
         const NONE: u32 = u32::MAX;
         let p = &self.pairs;
         let (start, inc) = (&self.ws.inc_start, &self.ws.inc);
-        existing.clear();
-        existing.resize(found.len(), NONE);
-        (existing.par_iter_mut().zip(found.par_iter()))
+        let existing: Vec<u32> = found
+            .par_iter()
             .with_min_len(MIN_LEN)
-            .for_each(|(x, &(i, j, im))| {
+            .map(|&(i, j, im)| {
                 debug_assert!(i < j);
                 let list = &inc[start[i as usize] as usize..start[i as usize + 1] as usize];
-                *x = list
-                    .iter()
+                list.iter()
                     .filter_map(|&c| {
                         let k = (c >> 1) as usize;
                         let (other, image) = if c & 1 == 0 {
@@ -1097,28 +1084,33 @@ impl Simulation {
                     })
                     .max()
                     .unwrap_or(NONE)
-            });
-        // The bonds stay, and so do the pairs found again.
-        keep.clear();
-        keep.extend(p.state.iter().map(|s| *s == PairState::Bonded));
-        for &k in existing.iter().filter(|&&k| k != NONE) {
-            keep[k as usize] = true;
+            })
+            .collect();
+        let mut near = vec![false; p.len()];
+        let mut new_pairs = Vec::new();
+        for (f, k) in found.into_iter().zip(existing) {
+            if k == NONE {
+                new_pairs.push(f);
+            } else {
+                near[k as usize] = true;
+            }
         }
+        let keep: Vec<bool> = (0..p.len())
+            .map(|k| p.state[k] == PairState::Bonded || near[k])
+            .collect();
         let dropped = keep.iter().filter(|k| !**k).count();
         if dropped > 0 {
             self.pairs.retain(&keep);
         }
         let size = &self.elements.size;
-        let mut added = 0;
-        for (&(i, j, im), _) in found.iter().zip(&existing).filter(|(_, &k)| k == NONE) {
-            let r0 = 0.5 * (size[i as usize] + size[j as usize]);
-            let rv = self.elements.pos[j as usize] + self.cell.image_offset(im)
-                - self.elements.pos[i as usize];
+        for (i, j, im) in &new_pairs {
+            let r0 = 0.5 * (size[*i as usize] + size[*j as usize]);
+            let rv = self.elements.pos[*j as usize] + self.cell.image_offset(*im)
+                - self.elements.pos[*i as usize];
             self.pairs
-                .push_bond(i, j, im, self.contact_area, 0.5 * r0, 0.5 * r0, rv);
+                .push_bond(*i, *j, *im, self.contact_area, 0.5 * r0, 0.5 * r0, rv);
             let k = self.pairs.len() - 1;
             self.pairs.state[k] = PairState::Contact;
-            added += 1;
         }
         self.contacts = self
             .pairs
@@ -1126,11 +1118,8 @@ impl Simulation {
             .iter()
             .filter(|s| **s == PairState::Contact)
             .count() as u64;
-        self.pos_at_search.clear();
-        self.pos_at_search.extend_from_slice(&self.elements.pos);
-        let scratch = &mut self.ws.scratch;
-        (scratch.searched, scratch.existing, scratch.keep) = (found, existing, keep);
-        if dropped > 0 || added > 0 {
+        self.pos_at_search = self.elements.pos.clone();
+        if dropped > 0 || !new_pairs.is_empty() {
             self.refresh();
         }
     }
@@ -2649,8 +2638,7 @@ mod tests {
         let to = e.pos[last] + DVec3::new(e.size[last], 0.0, 0.0);
         s.elements.pos[moved] = to;
         // What the search finds now.
-        let mut found = Vec::new();
-        s.search_pairs(&mut found);
+        let found = s.search_pairs();
         s.pos_at_search.clear();
         s.update_contacts();
         let (old, new) = (keys(&before), keys(&s.pairs));

@@ -69,12 +69,6 @@ pub struct CellList {
     cell_items: Vec<u32>,
     /// Cell of each element.
     elem_cell: Vec<u32>,
-    /// [`CellList::pairs_within`]'s buffers, kept from call to call for
-    /// their room: the positions in cell order, the pairs found in each
-    /// chunk of cells, and a counter per element.
-    sorted: Vec<DVec3>,
-    found: Vec<Vec<Entry>>,
-    next: Vec<u32>,
 }
 
 impl CellList {
@@ -245,9 +239,8 @@ impl CellList {
     /// still found as long as `cutoff(i, j)` plus twice the largest
     /// displacement since the rebuild stays within `cell`.
     ///
-    /// O(N + pairs) time. Its buffers (positions in cell order, the pairs
-    /// of each chunk, one counter per element) are the list's, kept from
-    /// call to call: a call allocates only where they must grow.
+    /// O(N + pairs) time; allocates its temporary buffers (positions in cell
+    /// order, the pairs of each chunk, one counter per element) on each call.
     ///
     /// # Panics
     ///
@@ -255,7 +248,7 @@ impl CellList {
     /// rebuild, or if a reported image does not fit in an `i8` (positions
     /// more than ~63 box lengths out of the box).
     pub fn pairs_within(
-        &mut self,
+        &self,
         pos: &[DVec3],
         cutoff: impl Fn(usize, usize) -> f64 + Sync,
         out: &mut Vec<(u32, u32, [i8; 3])>,
@@ -270,34 +263,31 @@ impl CellList {
         if n < 2 {
             return;
         }
-        let (mut sorted, mut chunks, mut next) = (
-            std::mem::take(&mut self.sorted),
-            std::mem::take(&mut self.found),
-            std::mem::take(&mut self.next),
-        );
         // Positions in CSR order, so that each cell's elements are contiguous.
-        sorted.clear();
-        sorted.resize(n, DVec3::ZERO);
-        (sorted.par_iter_mut().zip(self.cell_items.par_iter()))
+        let sorted: Vec<DVec3> = self
+            .cell_items
+            .par_iter()
             .with_min_len(MIN_LEN)
-            .for_each(|(x, &i)| *x = pos[i as usize]);
+            .map(|&i| pos[i as usize])
+            .collect();
         let ncells = self.cell_start.len() - 1;
         let periodic = self.periodic.contains(&true);
-        chunks.resize_with(ncells.div_ceil(CHUNK_CELLS), Vec::new);
-        (chunks.par_iter_mut().enumerate()).for_each(|(k, found)| {
-            found.clear();
-            if periodic {
-                self.scan_chunk::<true>(k, &sorted, &cutoff, found)
-            } else {
-                self.scan_chunk::<false>(k, &sorted, &cutoff, found)
-            }
-        });
+        let chunks: Vec<Vec<Entry>> = (0..ncells.div_ceil(CHUNK_CELLS))
+            .into_par_iter()
+            .map(|k| {
+                if periodic {
+                    self.scan_chunk::<true>(k, &sorted, &cutoff)
+                } else {
+                    self.scan_chunk::<false>(k, &sorted, &cutoff)
+                }
+            })
+            .collect();
+        drop(sorted);
 
         // Counting sort by first element, then each element's pairs by j.
         let total: usize = chunks.iter().map(Vec::len).sum();
         assert!(total < u32::MAX as usize, "too many pairs");
-        next.clear();
-        next.resize(n + 1, 0);
+        let mut next = vec![0u32; n + 1];
         for &(i, _, _) in chunks.iter().flatten() {
             next[i as usize + 1] += 1;
         }
@@ -312,9 +302,9 @@ impl CellList {
             tail[*k as usize] = entry;
             *k += 1;
         }
+        drop(chunks);
         tail.par_chunk_by_mut(|a, b| a.0 == b.0)
             .for_each(|group| group.sort_unstable_by_key(|e| e.1));
-        (self.sorted, self.found, self.next) = (sorted, chunks, next);
     }
 
     /// Flat index of the cell holding `p`.
@@ -363,7 +353,7 @@ impl CellList {
         (list, len)
     }
 
-    /// The pairs met scanning cells `k·CHUNK_CELLS ..` of chunk `k`, into `pairs`, as
+    /// The pairs met scanning cells `k·CHUNK_CELLS ..` of chunk `k`, as
     /// `(min, max, image)`, unsorted. Half shell: a pair of distinct cells
     /// is scanned from the one with the lower flat index, a pair within one
     /// cell from the lower slot.
@@ -372,11 +362,11 @@ impl CellList {
         k: usize,
         sorted: &[DVec3],
         cutoff: &(impl Fn(usize, usize) -> f64 + Sync),
-        pairs: &mut Vec<Entry>,
-    ) {
+    ) -> Vec<Entry> {
         let ncells = self.cell_start.len() - 1;
         let c0 = k * CHUNK_CELLS;
         let c1 = (c0 + CHUNK_CELLS).min(ncells);
+        let mut pairs: Vec<Entry> = Vec::new();
 
         let [nx, ny, nz] = self.dims;
         let reach2 = self.cell * self.cell;
@@ -455,6 +445,7 @@ impl CellList {
                 }
             }
         }
+        pairs
     }
 }
 
