@@ -570,6 +570,21 @@ pub(crate) fn overlap(q_i: f64, q_j: f64, rvec: DVec3) -> (f64, f64) {
     (r0, rvec.length() - r0)
 }
 
+/// What [`contact_stress`] takes of the materials of a contact's elements
+/// i and j: both contact moduli, both friction coefficients and both
+/// shear moduli.
+#[inline(always)]
+pub(crate) fn contact_constants(a: &ElasticConstants, b: &ElasticConstants) -> [f64; 6] {
+    [
+        a.contact_modulus,
+        b.contact_modulus,
+        a.friction,
+        b.friction,
+        a.g,
+        b.g,
+    ]
+}
+
 /// The contact law of one pair of half-lengths q⁰, area, centre vector and
 /// sides' shear, between elements of contact moduli `e`, friction
 /// coefficients `mu` and shear moduli `g`: its normal stress, both sides'
@@ -637,12 +652,10 @@ fn contact_loop<const TWO: bool>(inp: &ContactIn, out: ContactOut) {
     // Both elements' contact moduli, friction coefficients and shear moduli.
     let [ei, ej, mi, mj, gi, gj, ..] = lanes;
     if let [one] = inp.consts {
-        ei[..len].fill(one.contact_modulus);
-        ej[..len].fill(one.contact_modulus);
-        mi[..len].fill(one.friction);
-        mj[..len].fill(one.friction);
-        gi[..len].fill(one.g);
-        gj[..len].fill(one.g);
+        let lanes = [&mut *ei, &mut *ej, &mut *mi, &mut *mj, &mut *gi, &mut *gj];
+        for (lane, v) in lanes.into_iter().zip(contact_constants(one, one)) {
+            lane[..len].fill(v);
+        }
     } else {
         let (pi, pj) = (&inp.i[..len], &inp.j[..len]);
         for l in 0..len {
@@ -650,14 +663,8 @@ fn contact_loop<const TWO: bool>(inp: &ContactIn, out: ContactOut) {
                 &inp.consts[inp.material[pi[l] as usize] as usize],
                 &inp.consts[inp.material[pj[l] as usize] as usize],
             );
-            (ei[l], ej[l], mi[l], mj[l], gi[l], gj[l]) = (
-                a.contact_modulus,
-                b.contact_modulus,
-                a.friction,
-                b.friction,
-                a.g,
-                b.g,
-            );
+            let c = contact_constants(a, b);
+            (ei[l], ej[l], mi[l], mj[l], gi[l], gj[l]) = (c[0], c[1], c[2], c[3], c[4], c[5]);
         }
     }
     for l in 0..len {
@@ -1486,14 +1493,7 @@ mod tests {
                     materials[material[i[l] as usize] as usize],
                     materials[material[j[l] as usize] as usize],
                 );
-                let c = [
-                    a.contact_modulus,
-                    b.contact_modulus,
-                    a.friction,
-                    b.friction,
-                    a.g,
-                    b.g,
-                ];
+                let c = contact_constants(&a, &b);
                 let side_j = if two { tau_j[l] } else { tau_i[l] };
                 let one = contact_stress((q_i[l], q_j[l], area[l]), rvec[l], (tau_i[l], side_j), c);
                 let got = (si[l], ti[l], if two { tj[l] } else { ti[l] }, friction[l]);

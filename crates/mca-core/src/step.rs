@@ -1469,15 +1469,10 @@ impl Simulation {
                                 continue;
                             }
                             let (_, _, mi, mj) = ends();
-                            let (a, b) = (&consts[mi as usize], &consts[mj as usize]);
-                            let c = [
-                                a.contact_modulus,
-                                b.contact_modulus,
-                                a.friction,
-                                b.friction,
-                                a.g,
-                                b.g,
-                            ];
+                            let c = kernels::contact_constants(
+                                &consts[mi as usize],
+                                &consts[mj as usize],
+                            );
                             let t = (taui[l], of_j(&tauj, taui, l));
                             let (s, ta, tb, e) =
                                 kernels::contact_stress((qi[k], qj[k], area[k]), rvec[k], t, c);
