@@ -547,8 +547,10 @@ kernel! {
     /// < 0 (E_c = r⁰ / (q⁰_ij / E_i + q⁰_ji / E_j)), and nothing in
     /// separation; the mean shear capped at μ |σ| (Coulomb slip, which
     /// dissipates S q/(2G) |τ*|² f (1 − f) per side with f = cap / |τ̄*|).
-    /// The contacts are listed first, so that the vectorized loop works
-    /// out only theirs; the other pairs are left as they are.
+    /// Every pair of the chunk is worked out as a contact, branch-free,
+    /// and only the contacts' results are kept; the other pairs are left
+    /// as they are. (For a chunk of mostly contacts: [`contact_stress`] is
+    /// the law of one, which the step runs contact by contact elsewhere.)
     contact_law => contact_impl(inp: &ContactIn, out: ContactOut)
 }
 
@@ -560,14 +562,6 @@ fn contact_impl(inp: &ContactIn, out: ContactOut) {
     } else {
         contact_loop::<false>(inp, out)
     }
-}
-
-/// A contact's reference length q⁰_ij + q⁰_ji and its overlap h (< 0 in
-/// compression, where the contact law acts) at centre vector `rvec`.
-#[inline(always)]
-pub(crate) fn overlap(q_i: f64, q_j: f64, rvec: DVec3) -> (f64, f64) {
-    let r0 = q_i + q_j;
-    (r0, rvec.length() - r0)
 }
 
 /// What [`contact_stress`] takes of the materials of a contact's elements
@@ -600,7 +594,9 @@ pub(crate) fn contact_stress(
     // scaled to the cap where it slips. (Written with branches, so that a
     // scalar loop skips what it need not work out; the vectorized loop of
     // [`contact_law`] works out all and selects.)
-    let (r0, h) = overlap(q_i, q_j, rvec);
+    // The reference length and the overlap (< 0 in compression).
+    let r0 = q_i + q_j;
+    let h = rvec.length() - r0;
     if h < 0.0 {
         // Two half-lengths in series.
         let ec = r0 / (q_i / e_i + q_j / e_j);
