@@ -593,8 +593,8 @@ pub(crate) fn contact_stress(
     // In separation nothing; in compression the stress, and the shear
     // scaled to the cap where it slips. (Written with branches, so that a
     // scalar loop skips what it need not work out; the vectorized loop of
-    // [`contact_law`] works out all and selects.)
-    // The reference length and the overlap (< 0 in compression).
+    // [`contact_law`] works out all and selects.) h is the overlap of the
+    // reference length r⁰.
     let r0 = q_i + q_j;
     let h = rvec.length() - r0;
     if h < 0.0 {
@@ -648,8 +648,8 @@ fn contact_loop<const TWO: bool>(inp: &ContactIn, out: ContactOut) {
     // Both elements' contact moduli, friction coefficients and shear moduli.
     let [ei, ej, mi, mj, gi, gj, ..] = lanes;
     if let [one] = inp.consts {
-        let lanes = [&mut *ei, &mut *ej, &mut *mi, &mut *mj, &mut *gi, &mut *gj];
-        for (lane, v) in lanes.into_iter().zip(contact_constants(one, one)) {
+        let six = [&mut *ei, &mut *ej, &mut *mi, &mut *mj, &mut *gi, &mut *gj];
+        for (lane, v) in six.into_iter().zip(contact_constants(one, one)) {
             lane[..len].fill(v);
         }
     } else {
@@ -1434,7 +1434,8 @@ mod tests {
             rvec.push(n * (qi + qj) * (1.0 + strain));
             tau_i.push(shear);
             tau_j.push(shear * rng.gen_range(0.5..1.5));
-            // Two in three pairs are contacts (a chunk the kernel takes).
+            // Five in seven pairs are contacts (a chunk the step gives
+            // the kernel).
             state.push(if l % 7 < 2 {
                 PairState::Bonded
             } else {
