@@ -426,7 +426,15 @@ impl Simulation {
     }
 
     /// Volume-weighted average of the element stresses [Pa].
+    ///
+    /// # Panics
+    /// After a lean step, until the stresses are updated
+    /// ([`Simulation::update_stress`]).
     pub fn average_stress(&self) -> Sym {
+        assert!(
+            self.stress_current(),
+            "the element stresses are out of date after a lean step: update them first"
+        );
         let e = &self.elements;
         let mut s = Sym::ZERO;
         let mut v = 0.0;
@@ -490,8 +498,9 @@ impl Simulation {
 
     /// A cheap health check of the state: the first element (in index
     /// order, so the same for any thread count) with a non-finite position,
-    /// velocity or stress, or a velocity above half the fastest P-wave speed,
-    /// which no physical loading of a solid reaches.
+    /// velocity or stress (where current: [`Simulation::stress_current`]),
+    /// or a velocity above half the fastest P-wave speed, which no physical
+    /// loading of a solid reaches.
     pub fn fault(&self) -> Option<Fault> {
         use rayon::prelude::*;
         let e = &self.elements;
@@ -503,10 +512,13 @@ impl Simulation {
                 .fold(0.0, f64::max);
         // Whether element k is at fault, every test evaluated (no branch, so
         // that a block of elements is checked in vector lanes).
+        // Stresses a lean step left out (NaN) are not tested: the forces
+        // of a non-finite pair stress make the velocities non-finite.
+        let current = self.stress_current();
         let at_fault = |k: usize| {
             let finite = |v: DVec3| v.x.is_finite() & v.y.is_finite() & v.z.is_finite();
             let s = e.stress[k].0;
-            let stress = s.iter().fold(true, |all, x| all & x.is_finite());
+            let stress = !current | s.iter().fold(true, |all, x| all & x.is_finite());
             !finite(e.pos[k]) | !finite(e.vel[k]) | !stress | (e.vel[k].length() > v_max)
         };
         // The first block with a fault (in tasks of the step's size), then
@@ -525,7 +537,7 @@ impl Simulation {
             .expect("the block holds a fault");
         let (quantity, value) = if !e.pos[bad].is_finite() {
             ("position", e.pos[bad].length())
-        } else if !e.stress[bad].0.iter().all(|s| s.is_finite()) {
+        } else if current && !e.stress[bad].0.iter().all(|s| s.is_finite()) {
             ("stress", f64::NAN)
         } else {
             ("velocity", e.vel[bad].length())

@@ -193,6 +193,11 @@ pub struct Workspace {
     /// their room, so that a step allocates nothing once they have it
     /// ([`Scratch`]).
     scratch: Scratch,
+    /// Whether the step running is a lean one ([`Simulation::step_lean`]).
+    lean: bool,
+    /// Whether the element stresses are out of date (NaN), left out by lean
+    /// steps.
+    stress_stale: bool,
 }
 
 /// What a step lists or sums by chunk, kept from step to step for its
@@ -678,12 +683,15 @@ impl Sink<'_> {
             .filter(|&d| d < self.st.len())
     }
 
-    /// Store the sums a run held.
+    /// Store the sums a run held (its Love sum only if `LOVE`).
     #[inline(always)]
-    fn store(&mut self, r: &Run) {
+    fn store<const LOVE: bool>(&mut self, r: &Run) {
         if r.d != usize::MAX {
             let d = r.d;
-            (self.f[d], self.m[d], self.st[d].0, self.bt[d]) = (r.f, r.m, r.s, r.bt);
+            (self.f[d], self.m[d], self.bt[d]) = (r.f, r.m, r.bt);
+            if LOVE {
+                self.st[d].0 = r.s;
+            }
         }
     }
 }
@@ -696,7 +704,7 @@ impl Sink<'_> {
 /// bonded-trace term is 0 unless it is a bond: adding it leaves the sum's
 /// bits (which start at +0 and so are never −0).
 #[inline(always)]
-fn sweep_add(
+fn sweep_add<const LOVE: bool>(
     terms: &kernels::PairTerms,
     qs: impl Iterator<Item = (usize, usize)>,
     (pi, pj): (&[u32], &[u32]),
@@ -712,13 +720,13 @@ fn sweep_add(
         let fq = DVec3::new(terms.force[0][l], terms.force[1][l], terms.force[2][l]);
         if pi[q] != first {
             first = pi[q];
-            sink.store(&run);
+            sink.store::<LOVE>(&run);
             run = match sink.local(first) {
                 Some(d) => Run {
                     d,
                     f: sink.f[d],
                     m: sink.m[d],
-                    s: sink.st[d].0,
+                    s: if LOVE { sink.st[d].0 } else { [0.0; 6] },
                     bt: sink.bt[d],
                 },
                 None => Run::NONE,
@@ -728,8 +736,10 @@ fn sweep_add(
             run.f += fq;
             let tq = &terms.torque[0];
             run.m += DVec3::new(tq[0][l], tq[1][l], tq[2][l]);
-            for (s, lv) in run.s.iter_mut().zip(&terms.love[0]) {
-                *s += lv[l];
+            if LOVE {
+                for (s, lv) in run.s.iter_mut().zip(&terms.love[0]) {
+                    *s += lv[l];
+                }
             }
             run.bt += terms.trace[0][l];
         }
@@ -739,12 +749,31 @@ fn sweep_add(
         sink.f[d] -= fq;
         let tq = &terms.torque[1];
         sink.m[d] += DVec3::new(tq[0][l], tq[1][l], tq[2][l]);
-        for (s, lv) in sink.st[d].0.iter_mut().zip(&terms.love[1]) {
-            *s += lv[l];
+        if LOVE {
+            for (s, lv) in sink.st[d].0.iter_mut().zip(&terms.love[1]) {
+                *s += lv[l];
+            }
         }
         sink.bt[d] += terms.trace[1][l];
     }
     run
+}
+
+/// [`sweep_add`], with the Love sums if `love`.
+#[inline(always)]
+fn sweep_add_as(
+    love: bool,
+    terms: &kernels::PairTerms,
+    qs: impl Iterator<Item = (usize, usize)>,
+    ends: (&[u32], &[u32]),
+    sink: &mut Sink,
+    run: Run,
+) -> Run {
+    if love {
+        sweep_add::<true>(terms, qs, ends, sink, run)
+    } else {
+        sweep_add::<false>(terms, qs, ends, sink, run)
+    }
 }
 
 /// A force and torque that keep the motion in the plane (plane strain).
@@ -809,15 +838,66 @@ fn side_params(consts: &[ElasticConstants], mi: u16, mj: u16, q_i: f64, q_j: f64
 impl Simulation {
     /// Run `steps` steps on a worker of `pool`, as a run does (so that each
     /// stage's parallel loops start there instead of being handed to the
-    /// pool), and return the wall time they took [s].
+    /// pool, and lean ones, [`Simulation::step_lean`], with the stresses
+    /// updated after the last), and return the wall time they took [s].
     pub fn timed_steps(&mut self, pool: &rayon::ThreadPool, steps: usize) -> f64 {
         pool.install(|| {
             let start = Instant::now();
             for _ in 0..steps {
-                self.step();
+                self.step_lean();
             }
-            start.elapsed().as_secs_f64()
+            let elapsed = start.elapsed().as_secs_f64();
+            self.update_stress();
+            elapsed
         })
+    }
+
+    /// Advance by one time step, as [`Simulation::step`], but leave the
+    /// element stresses out of date where no stage of the step needs them
+    /// (an elastic 3D specimen without stress control: [`Simulation::stress_unused`]).
+    /// Everything else has the bits of a full step, and so do the stresses
+    /// once a full step or [`Simulation::update_stress`] works them out
+    /// again: they enter no law of such a specimen. Until then they are
+    /// NaN and [`Simulation::stress_current`] is false. For a run loop: a
+    /// lean step wherever the stresses are not read at its end (no history
+    /// row, frame or checkpoint) saves their sums in the element gather.
+    pub fn step_lean(&mut self) {
+        self.ws.lean = true;
+        self.step();
+        self.ws.lean = false;
+    }
+
+    /// Whether no stage of a step reads the element stresses: 3D (plane
+    /// strain carries σ_zz from step to step), no plasticity or fracture
+    /// (their yield and pair tensors take the stresses) and no stress
+    /// control (it takes the mean stress).
+    pub fn stress_unused(&self) -> bool {
+        self.dimension == Dimension::Three
+            && !self.ws.has_plasticity
+            && !self.ws.has_fracture
+            && self.cell.stress_control.iter().all(|c| c.is_none())
+    }
+
+    /// Whether the element stresses are those of the current state (false
+    /// after a lean step, [`Simulation::step_lean`]).
+    pub fn stress_current(&self) -> bool {
+        !self.ws.stress_stale
+    }
+
+    /// Work out the element stresses of the current state if a lean step
+    /// left them out: each element's gather, which has the bits of the
+    /// step's sweep (the forces it also gives are left as they are: the
+    /// step added the surface loads to them).
+    pub fn update_stress(&mut self) {
+        if !self.ws.stress_stale {
+            return;
+        }
+        let inp = gather_in(&self.ws, &self.pairs);
+        let e = &mut self.elements;
+        let vol = &e.volume[..];
+        (e.stress.par_iter_mut().with_min_len(MIN_LEN).enumerate())
+            .for_each(|(k, st)| *st = gathered(&inp, k, st, vol[k], None).0);
+        self.ws.stress_stale = false;
     }
 
     /// Advance by one time step (see the module documentation for the stages).
@@ -1545,6 +1625,9 @@ impl Simulation {
             }
         }
         self.ws.scratch.regathered = new;
+        if only.is_none() {
+            self.ws.stress_stale = false;
+        }
     }
 
     /// The step's gather (stage 8, [`Gather::Step`]) as a sweep over the
@@ -1636,6 +1719,8 @@ impl Simulation {
             return false;
         }
         let plane = self.dimension == Dimension::PlaneStrain;
+        // A lean step leaves the stresses out where no stage needs them.
+        let love = !(ws.lean && self.stress_unused());
         let p = &self.pairs;
         let consts = &ws.consts[..];
         let (pi, pj) = (&p.i[..], &p.j[..]);
@@ -1662,7 +1747,9 @@ impl Simulation {
                     *o = (s.0[2], s.0[0] + s.0[1]);
                 }
             }
-            st.fill(Sym::default());
+            if love {
+                st.fill(Sym::default());
+            }
             f.fill(DVec3::ZERO);
             m.fill(DVec3::ZERO);
             bt.fill(0.0);
@@ -1675,32 +1762,47 @@ impl Simulation {
             while b0 < hi {
                 let len = (hi - b0).min(kernels::SWEEP);
                 kernels::pair_terms(&inp, b0, len, &mut terms);
-                run = sweep_add(&terms, (b0..b0 + len).enumerate(), (pi, pj), &mut sink, run);
+                let qs = (b0..b0 + len).enumerate();
+                run = sweep_add_as(love, &terms, qs, (pi, pj), &mut sink, run);
                 b0 += len;
             }
             // Then the listed pairs, all after the window.
             for at in listed.chunks(kernels::SWEEP) {
                 kernels::pair_terms_at(&inp, at, &mut terms);
                 let qs = at.iter().map(|&q| q as usize).enumerate();
-                run = sweep_add(&terms, qs, (pi, pj), &mut sink, run);
+                run = sweep_add_as(love, &terms, qs, (pi, pj), &mut sink, run);
             }
-            sink.store(&run);
+            if love {
+                sink.store::<true>(&run);
+            } else {
+                sink.store::<false>(&run);
+            }
             let Sink { f, m, st, bt, .. } = sink;
-            for d in 0..st.len() {
+            for d in 0..f.len() {
                 let k = e0 + d;
-                let raw = st[d].0;
+                let raw = if love { st[d].0 } else { [0.0; 6] };
                 let (diag, off) = (
                     DVec3::new(raw[0], raw[1], raw[2]),
                     DVec3::new(raw[3], raw[4], raw[5]),
                 );
                 let sums = kernels::ElementSums::halved(f[d], m[d], diag, off, bt[d]);
                 let before = plane.then(|| (consts[mat[k] as usize].nu, old[d].0, old[d].1));
-                (st[d], f[d], m[d], bt[d]) = element_result(&sums, vol[k], before);
+                let new;
+                (new, f[d], m[d], bt[d]) = element_result(&sums, vol[k], before);
+                if love {
+                    st[d] = new;
+                }
             }
         });
         self.ws.plane_old = plane_old;
         self.ws.tails = tails;
         self.ws.scratch.windows = windows;
+        if !love && !self.ws.stress_stale {
+            // Out of date from now on: NaN, so that no reader takes them for
+            // this step's.
+            self.elements.stress.fill(Sym([f64::NAN; 6]));
+        }
+        self.ws.stress_stale = !love;
         true
     }
 

@@ -9,8 +9,10 @@
 //! count would reach less far in a finer box. The steps timed are the first
 //! 20 from the start, over and over from a copy of it: every size and
 //! thread count times the same stretch of the run, however many steps the
-//! measurement takes. After each case the time of each stage of the step
-//! is printed per element-step.
+//! measurement takes. The steps are lean ones, as a run takes between
+//! its history rows and frames (`Simulation::step_lean`: only (a) leaves
+//! anything out, the element stresses). After each case the time of each
+//! stage of the step is printed per element-step.
 //!
 //! `cargo bench -p mca-io --bench cases`; `MCA_BENCH_SIZES=1e4,1e5` picks
 //! the sizes and `MCA_BENCH_CASES=elastic,kinetic` the cases.
@@ -89,7 +91,7 @@ fn cases(c: &mut Criterion) {
                                 sim = start.clone();
                             }
                             let t0 = std::time::Instant::now();
-                            pool.install(|| sim.step());
+                            pool.install(|| sim.step_lean());
                             timed += t0.elapsed();
                         }
                         add(&mut stages, &sim);

@@ -348,6 +348,7 @@ impl Plan {
                     wall_time: wall_before + start.elapsed().as_secs_f64(),
                     shpb: shpb.clone(),
                 };
+                self.sim.update_stress();
                 obs.checkpoint(&self.sim, &p)?;
                 last_checkpoint = (step, std::time::Instant::now());
                 if stop {
@@ -412,7 +413,18 @@ impl Plan {
             if let (Some(setup), Some(rec)) = (&self.shpb, shpb.as_mut()) {
                 setup.couple(&mut self.sim, rec);
             }
-            self.sim.step();
+            // The stresses are read only where a history row or a frame is
+            // due (or a checkpoint, which updates them): a lean step leaves
+            // them out elsewhere, where no law needs them.
+            let next = step + 1;
+            let read = next.is_multiple_of(self.history_every)
+                || next >= self.n_steps
+                || (next_frame <= self.frames && frame_at(next_frame) <= next);
+            if read {
+                self.sim.step();
+            } else {
+                self.sim.step_lean();
+            }
             {
                 if let Some(f) = self.sim.fault() {
                     stop_reason = f.to_string();
@@ -422,6 +434,7 @@ impl Plan {
             }
             if !self.sim.events.is_empty() {
                 if first_break.is_none() {
+                    self.sim.update_stress();
                     let row = self.row(&self.sim, gauge0);
                     first_break = Some((row.nominal_stress.abs(), row.axial_strain));
                 }
@@ -458,6 +471,8 @@ impl Plan {
                 obs.progress(self.sim.steps, self.n_steps);
             }
         }
+        // A fault may stop the loop after a lean step.
+        self.sim.update_stress();
         let mut measured = BTreeMap::new();
         if self.sim.materials.iter().any(|m| m.fracture.is_some()) {
             measured.insert("broken_pairs".to_string(), self.sim.broken_pairs as f64);
