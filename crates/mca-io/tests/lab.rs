@@ -473,3 +473,99 @@ fn the_rates_or_velocities_a_test_lists_are_read_without_a_build() {
     // An SHPB test's striker velocities.
     assert_eq!(listed_values(&read("examples/sandstone-shpb.toml")), 3);
 }
+
+/// What a run's observer saw of the element stresses: at each history
+/// row, frame and checkpoint, whether they were current and finite.
+#[derive(Default)]
+struct StressSeen {
+    rows: Vec<u64>,
+    frames: usize,
+    checkpoints: Vec<u64>,
+    stale: usize,
+}
+
+impl StressSeen {
+    fn see(&mut self, sim: &mca_core::Simulation) {
+        let finite = sim
+            .elements
+            .stress
+            .iter()
+            .all(|s| s.0.iter().all(|x| x.is_finite()));
+        if !sim.stress_current() || !finite {
+            self.stale += 1;
+        }
+    }
+}
+
+impl Observer for StressSeen {
+    fn history(&mut self, sim: &mca_core::Simulation, row: &Row) -> std::io::Result<()> {
+        self.see(sim);
+        self.rows.push(row.step);
+        Ok(())
+    }
+    fn frame(&mut self, sim: &mca_core::Simulation, _: u64) -> std::io::Result<()> {
+        self.see(sim);
+        self.frames += 1;
+        Ok(())
+    }
+    fn checkpoint(
+        &mut self,
+        sim: &mca_core::Simulation,
+        _: &mca_lab::run::Progress,
+    ) -> std::io::Result<()> {
+        self.see(sim);
+        self.checkpoints.push(sim.steps);
+        Ok(())
+    }
+}
+
+#[test]
+fn an_elastic_run_reads_current_stresses_between_its_lean_steps() {
+    // An elastic 3D compression: no law reads the stresses, so the steps
+    // between the history rows (every 5th) and frames are lean; the
+    // checkpoints (every 7th step) fall mostly between rows.
+    let text = format!(
+        r#"[material]
+density = "2400 kg/m3"
+youngs_modulus = "30 GPa"
+poisson_ratio = 0.2
+{CYLINDER}
+[[boundary]]
+name = "top"
+select = {{ side = "max", axis = "z", depth = "0.3 mm" }}
+velocity = {{ z = "-0.5 m/s" }}
+[[boundary]]
+name = "bottom"
+select = {{ side = "min", axis = "z", depth = "0.3 mm" }}
+velocity = {{ z = "0.5 m/s" }}
+[measure]
+axis = "z"
+top = "top"
+bottom = "bottom"
+[run]
+duration = "6 us"
+[output]
+frames = 3
+history_every = 5
+"#
+    );
+    let built =
+        build_with(&text, "test.toml", Options::default()).unwrap_or_else(|e| panic!("{e}"));
+    let mut plan = built.plan.clone();
+    assert!(plan.sim.stress_unused());
+    let mut seen = StressSeen::default();
+    let control = mca_lab::run::Control {
+        every_steps: Some(7),
+        ..Default::default()
+    };
+    let out = plan.run_from(plan.start(), &mut seen, &control).unwrap();
+    assert!(out.steps > 30, "{} steps", out.steps);
+    assert_eq!(seen.stale, 0, "stale or NaN stresses read");
+    assert_eq!(seen.frames, 4);
+    assert!(seen.rows.iter().all(|&s| s % 5 == 0 || s == out.steps));
+    assert!(seen.checkpoints.iter().filter(|&&s| s % 5 != 0).count() >= 3);
+    // The stresses left at the end are those of the last state, and load
+    // the specimen in compression.
+    assert!(plan.sim.stress_current());
+    assert!(plan.sim.average_stress().0[2] < 0.0);
+}
