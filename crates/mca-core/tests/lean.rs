@@ -4,7 +4,6 @@
 mod common;
 
 use glam::DVec3;
-use mca_core::loading::SurfaceLoad;
 use mca_core::plasticity::{Hardening, Nikolaevsky};
 use mca_core::{Lattice, Simulation};
 
@@ -13,17 +12,8 @@ use mca_core::{Lattice, Simulation};
 fn loaded_box(jitter: f64) -> Simulation {
     let spec = common::specimen(Lattice::Fcc, jitter, DVec3::splat(6e-3), [false; 3]);
     let mut sim = common::sim(&spec, 0.25, 0.15);
-    let a = sim.surface_area_vectors();
-    let members: Vec<u32> = (0..a.len() as u32)
-        .filter(|&k| a[k as usize].length() > 0.0)
-        .collect();
-    let area = members.iter().map(|&k| a[k as usize]).collect();
-    sim.loads.push(SurfaceLoad {
-        members,
-        area,
-        pressure: 30e6,
-        ramp: 20.0 * sim.dt,
-    });
+    let ramp = 20.0 * sim.dt;
+    common::press_surface(&mut sim, 30e6, ramp);
     for (k, v) in sim.elements.vel.iter_mut().enumerate() {
         *v = DVec3::new((k as f64 * 0.37).sin(), (k as f64 * 0.91).cos(), 0.2) * 0.5;
     }

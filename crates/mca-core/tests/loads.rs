@@ -3,7 +3,6 @@
 mod common;
 
 use glam::DVec3;
-use mca_core::loading::SurfaceLoad;
 use mca_core::Lattice;
 
 #[test]
@@ -46,16 +45,8 @@ fn a_pressure_on_every_face_gives_a_hydrostatic_state_and_books_its_work() {
     );
     let mut sim = common::sim(&spec, 0.25, 0.1);
     let a = sim.surface_area_vectors();
-    let members: Vec<u32> = (0..a.len() as u32)
-        .filter(|&k| a[k as usize].length() > 0.0)
-        .collect();
-    let area = members.iter().map(|&k| a[k as usize]).collect();
-    sim.loads.push(SurfaceLoad {
-        members,
-        area,
-        pressure: p,
-        ramp: 400.0 * sim.dt,
-    });
+    let ramp = 400.0 * sim.dt;
+    common::press_surface(&mut sim, p, ramp);
     for _ in 0..600 {
         sim.step();
     }

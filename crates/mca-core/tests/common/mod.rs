@@ -43,6 +43,21 @@ pub fn sim(spec: &Specimen, nu: f64, kappa: f64) -> Simulation {
     Simulation::new(spec, vec![material(nu)], vec![0; n], kappa).unwrap()
 }
 
+/// A pressure `p` on every exposed face of `sim`, ramped over `ramp`.
+pub fn press_surface(sim: &mut Simulation, p: f64, ramp: f64) {
+    let a = sim.surface_area_vectors();
+    let members: Vec<u32> = (0..a.len() as u32)
+        .filter(|&k| a[k as usize].length() > 0.0)
+        .collect();
+    let area = members.iter().map(|&k| a[k as usize]).collect();
+    sim.loads.push(mca_core::loading::SurfaceLoad {
+        members,
+        area,
+        pressure: p,
+        ramp,
+    });
+}
+
 /// A fully periodic cell of about `cells` element sizes across.
 pub fn periodic_cell(lattice: Lattice, jitter: f64, across: f64, nu: f64) -> Simulation {
     let s = specimen(lattice, jitter, DVec3::splat(across * D), [true; 3]);
