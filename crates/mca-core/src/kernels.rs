@@ -832,12 +832,29 @@ kernel! {
 }
 
 kernel! {
+    /// [`pair_terms`] without the Love terms (left as they were), for a
+    /// sweep that does not add them.
+    pair_terms_lean => terms_lean_impl(inp: &GatherIn, b0: usize, len: usize, out: &mut PairTerms)
+}
+
+kernel! {
     /// [`pair_terms`] of the pairs listed in `at` (at most [`SWEEP`]).
     pair_terms_at => terms_at_impl(inp: &GatherIn, at: &[u32], out: &mut PairTerms)
 }
 
 #[inline(always)]
 fn terms_impl(inp: &GatherIn, b0: usize, len: usize, out: &mut PairTerms) {
+    terms_loop::<true>(inp, b0, len, out)
+}
+
+#[inline(always)]
+fn terms_lean_impl(inp: &GatherIn, b0: usize, len: usize, out: &mut PairTerms) {
+    terms_loop::<false>(inp, b0, len, out)
+}
+
+/// The loop of [`pair_terms`], with the Love terms if `LOVE`.
+#[inline(always)]
+fn terms_loop<const LOVE: bool>(inp: &GatherIn, b0: usize, len: usize, out: &mut PairTerms) {
     assert!(len <= SWEEP);
     let b = b0..b0 + len;
     let area = &inp.area[b.clone()];
@@ -849,7 +866,7 @@ fn terms_impl(inp: &GatherIn, b0: usize, len: usize, out: &mut PairTerms) {
         let (wi, wj) = inp.w.sides(b0 + l);
         let side = [(si[l], taui[l], wi), (sj[l], tauj[l], wj)];
         let bonded = state[l] == PairState::Bonded;
-        pair_term(out, l, rvec[l], area[l], side, bonded);
+        pair_term::<LOVE>(out, l, rvec[l], area[l], side, bonded);
     }
 }
 
@@ -864,14 +881,15 @@ fn terms_at_impl(inp: &GatherIn, at: &[u32], out: &mut PairTerms) {
             (inp.sigma_j[q], inp.tau_j[q], wj),
         ];
         let bonded = inp.state[q] == PairState::Bonded;
-        pair_term(out, l, inp.rvec[q], inp.area[q], side, bonded);
+        pair_term::<true>(out, l, inp.rvec[q], inp.area[q], side, bonded);
     }
 }
 
 /// Column `l` of [`PairTerms`] for a pair of centre vector `rvec` and area
-/// `area`, with each side's (σ, τ, w), a bond if `bonded`.
+/// `area`, with each side's (σ, τ, w), a bond if `bonded` (its Love terms
+/// only if `LOVE`).
 #[inline(always)]
-fn pair_term(
+fn pair_term<const LOVE: bool>(
     out: &mut PairTerms,
     l: usize,
     rvec: DVec3,
@@ -894,8 +912,10 @@ fn pair_term(
         let (d, off) = love_term(qcs, nn, s, t);
         for c in 0..3 {
             out.torque[k][c][l] = torque[c];
-            out.love[k][c][l] = d[c];
-            out.love[k][3 + c][l] = off[c];
+            if LOVE {
+                out.love[k][c][l] = d[c];
+                out.love[k][3 + c][l] = off[c];
+            }
         }
         out.trace[k][l] = if bonded { d[0] + d[1] + d[2] } else { 0.0 };
     }

@@ -1761,7 +1761,11 @@ impl Simulation {
             let mut b0 = lo;
             while b0 < hi {
                 let len = (hi - b0).min(kernels::SWEEP);
-                kernels::pair_terms(&inp, b0, len, &mut terms);
+                if love {
+                    kernels::pair_terms(&inp, b0, len, &mut terms);
+                } else {
+                    kernels::pair_terms_lean(&inp, b0, len, &mut terms);
+                }
                 let qs = (b0..b0 + len).enumerate();
                 run = sweep_add_as(love, &terms, qs, (pi, pj), &mut sink, run);
                 b0 += len;

@@ -2,8 +2,9 @@
 //! AVX2 and baseline versions, on any number of threads, with every part of the law
 //! acting: two materials, plasticity, fracture with scatter, incubation,
 //! breaking pairs and contacts; and without plasticity, whose pairs store
-//! one value for both sides. (One test in its own binary: it switches the
-//! kernels' version for the whole process.)
+//! one value for both sides; and the lean steps of an elastic specimen.
+//! (One test in its own binary: it switches the kernels' version for the
+//! whole process.)
 
 mod common;
 use common::*;
@@ -84,6 +85,43 @@ fn run(threads: usize, limit: Simd, plastic: bool) -> (Simulation, usize) {
     })
 }
 
+/// An elastic box after 200 steps, lean ones if `lean` (with the stresses
+/// updated at the end).
+fn elastic_run(threads: usize, limit: Simd, lean: bool) -> Simulation {
+    mca_core::kernels::limit_simd(limit);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
+    pool.install(|| {
+        let spec = specimen(
+            Lattice::Fcc,
+            0.05,
+            DVec3::new(16.0 * D, 10.0 * D, 10.0 * D),
+            [false; 3],
+        );
+        let mut s = sim(&spec, 0.25, 0.15);
+        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        for v in s.elements.vel.iter_mut() {
+            *v = DVec3::new(
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+            );
+        }
+        for _ in 0..200 {
+            if lean {
+                s.step_lean();
+            } else {
+                s.step();
+            }
+        }
+        assert_eq!(s.stress_current(), !lean);
+        s.update_stress();
+        s
+    })
+}
+
 fn bits(s: &Simulation) -> Vec<u64> {
     let (e, p) = (&s.elements, &s.pairs);
     let v3 = |v: &DVec3| [v.x, v.y, v.z];
@@ -133,4 +171,12 @@ fn avx512_avx2_and_baseline_kernels_give_the_same_bits_on_any_thread_count() {
             assert_eq!(bits(&a), bits(other));
         }
     }
+    // Lean steps, in each version, against full ones.
+    let full = elastic_run(1, Simd::Avx512, false);
+    for (threads, limit) in [(1, Simd::Avx512), (2, Simd::Avx2), (2, Simd::Baseline)] {
+        let lean = elastic_run(threads, limit, true);
+        assert_eq!(bits(&full), bits(&lean), "{limit:?} on {threads} threads");
+    }
+    mca_core::kernels::limit_simd(Simd::Avx512);
+    assert!(full.elements.stress.iter().any(|t| t.von_mises() > 1e5));
 }
