@@ -168,11 +168,7 @@ fn results_are_bit_identical_for_any_thread_count() {
     // The state after 200 steps, and its kinetic and elastic energies
     // measured on the same threads.
     let run = |threads: usize| -> (Simulation, [f64; 2]) {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
-        pool.install(|| {
+        pool(threads).install(|| {
             // Large enough that the parallel passes really split.
             let spec = specimen(
                 Lattice::Fcc,
@@ -181,14 +177,7 @@ fn results_are_bit_identical_for_any_thread_count() {
                 [false; 3],
             );
             let mut s = sim(&spec, 0.3, 0.15);
-            let mut rng = ChaCha8Rng::seed_from_u64(1);
-            for v in s.elements.vel.iter_mut() {
-                *v = DVec3::new(
-                    rng.gen_range(-1.0..1.0),
-                    rng.gen_range(-1.0..1.0),
-                    rng.gen_range(-1.0..1.0),
-                );
-            }
+            random_velocities(&mut s, 1, 1.0);
             for _ in 0..200 {
                 s.step();
             }

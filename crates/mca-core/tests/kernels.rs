@@ -15,19 +15,13 @@ use mca_core::kinetics::{Kinetics, TimeLaw};
 use mca_core::plasticity::{Hardening, Nikolaevsky};
 use mca_core::state::PairState;
 use mca_core::{Lattice, Simulation};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 
 /// The state after 300 steps, and the most pairs breaking at once (the
 /// soft material plastic if `plastic`).
 fn run(threads: usize, limit: Simd, plastic: bool) -> (Simulation, usize) {
     mca_core::kernels::limit_simd(limit);
     assert!(mca_core::kernels::simd_level() <= limit);
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .unwrap();
-    pool.install(|| {
+    pool(threads).install(|| {
         let spec = specimen(
             Lattice::Fcc,
             0.05,
@@ -63,14 +57,7 @@ fn run(threads: usize, limit: Simd, plastic: bool) -> (Simulation, usize) {
         let mut s = Simulation::new(&spec, vec![soft, stiff], which, 0.15).unwrap();
         s.contact_detection = true;
         s.refresh();
-        let mut rng = ChaCha8Rng::seed_from_u64(5);
-        for v in s.elements.vel.iter_mut() {
-            *v = DVec3::new(
-                rng.gen_range(-4.0..4.0),
-                rng.gen_range(-4.0..4.0),
-                rng.gen_range(-4.0..4.0),
-            );
-        }
+        random_velocities(&mut s, 5, 4.0);
         let mut breaking = 0;
         for _ in 0..300 {
             s.step();
@@ -89,11 +76,7 @@ fn run(threads: usize, limit: Simd, plastic: bool) -> (Simulation, usize) {
 /// updated at the end).
 fn elastic_run(threads: usize, limit: Simd, lean: bool) -> Simulation {
     mca_core::kernels::limit_simd(limit);
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .unwrap();
-    pool.install(|| {
+    pool(threads).install(|| {
         let spec = specimen(
             Lattice::Fcc,
             0.05,
@@ -101,14 +84,7 @@ fn elastic_run(threads: usize, limit: Simd, lean: bool) -> Simulation {
             [false; 3],
         );
         let mut s = sim(&spec, 0.25, 0.15);
-        let mut rng = ChaCha8Rng::seed_from_u64(6);
-        for v in s.elements.vel.iter_mut() {
-            *v = DVec3::new(
-                rng.gen_range(-1.0..1.0),
-                rng.gen_range(-1.0..1.0),
-                rng.gen_range(-1.0..1.0),
-            );
-        }
+        random_velocities(&mut s, 6, 1.0);
         for _ in 0..200 {
             if lean {
                 s.step_lean();

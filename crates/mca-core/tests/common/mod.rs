@@ -43,6 +43,28 @@ pub fn sim(spec: &Specimen, nu: f64, kappa: f64) -> Simulation {
     Simulation::new(spec, vec![material(nu)], vec![0; n], kappa).unwrap()
 }
 
+/// Velocities drawn uniformly from ±`amplitude` in each component, element
+/// after element, from the seeded `seed`.
+pub fn random_velocities(sim: &mut Simulation, seed: u64, amplitude: f64) {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    for v in sim.elements.vel.iter_mut() {
+        *v = DVec3::new(
+            rng.gen_range(-amplitude..amplitude),
+            rng.gen_range(-amplitude..amplitude),
+            rng.gen_range(-amplitude..amplitude),
+        );
+    }
+}
+
+/// A pool of `threads` threads.
+pub fn pool(threads: usize) -> rayon::ThreadPool {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap()
+}
+
 /// A pressure `p` on every exposed face of `sim`, ramped over `ramp`.
 pub fn press_surface(sim: &mut Simulation, p: f64, ramp: f64) {
     let a = sim.surface_area_vectors();
