@@ -16,18 +16,19 @@ use mca_core::plasticity::{Hardening, Nikolaevsky};
 use mca_core::state::PairState;
 use mca_core::{Lattice, Simulation};
 
+/// The jittered fcc box of both runs, 16 × 10 × 10 elements.
+fn jittered_box() -> mca_core::Specimen {
+    let size = DVec3::new(16.0 * D, 10.0 * D, 10.0 * D);
+    specimen(Lattice::Fcc, 0.05, size, [false; 3])
+}
+
 /// The state after 300 steps, and the most pairs breaking at once (the
 /// soft material plastic if `plastic`).
 fn run(threads: usize, limit: Simd, plastic: bool) -> (Simulation, usize) {
     mca_core::kernels::limit_simd(limit);
     assert!(mca_core::kernels::simd_level() <= limit);
     pool(threads).install(|| {
-        let spec = specimen(
-            Lattice::Fcc,
-            0.05,
-            DVec3::new(16.0 * D, 10.0 * D, 10.0 * D),
-            [false; 3],
-        );
+        let spec = jittered_box();
         let mut soft = material(0.25);
         soft.plasticity = plastic.then_some(Nikolaevsky {
             yield_stress: 15e6,
@@ -77,12 +78,7 @@ fn run(threads: usize, limit: Simd, plastic: bool) -> (Simulation, usize) {
 fn elastic_run(threads: usize, limit: Simd, lean: bool) -> Simulation {
     mca_core::kernels::limit_simd(limit);
     pool(threads).install(|| {
-        let spec = specimen(
-            Lattice::Fcc,
-            0.05,
-            DVec3::new(16.0 * D, 10.0 * D, 10.0 * D),
-            [false; 3],
-        );
+        let spec = jittered_box();
         let mut s = sim(&spec, 0.25, 0.15);
         random_velocities(&mut s, 6, 1.0);
         for _ in 0..200 {
