@@ -431,10 +431,7 @@ impl Simulation {
     /// After a lean step, until the stresses are updated
     /// ([`Simulation::update_stress`]).
     pub fn average_stress(&self) -> Sym {
-        assert!(
-            self.stress_current(),
-            "the element stresses are out of date after a lean step: update them first"
-        );
+        self.assert_stress_current();
         let e = &self.elements;
         let mut s = Sym::ZERO;
         let mut v = 0.0;

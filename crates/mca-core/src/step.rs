@@ -884,6 +884,16 @@ impl Simulation {
         !self.ws.stress_stale
     }
 
+    /// For a reader of the element stresses (the mean stress, a frame, a
+    /// checkpoint): panic if a lean step left them out of date, which is a
+    /// fault of the caller's loop.
+    pub fn assert_stress_current(&self) {
+        assert!(
+            self.stress_current(),
+            "the element stresses are out of date after a lean step: update them first"
+        );
+    }
+
     /// Work out the element stresses of the current state if a lean step
     /// left them out: each element's gather, which has the bits of the
     /// step's sweep (the forces it also gives are left as they are: the

@@ -105,3 +105,14 @@ fn the_mean_stress_is_refused_while_the_stresses_are_out_of_date() {
     sim.step_lean();
     sim.average_stress();
 }
+
+#[test]
+#[should_panic(expected = "the element stresses are out of date after a lean step")]
+fn a_reader_of_the_stresses_refuses_them_out_of_date() {
+    let mut sim = loaded_box(0.0);
+    sim.step_lean();
+    sim.update_stress();
+    sim.assert_stress_current();
+    sim.step_lean();
+    sim.assert_stress_current();
+}

@@ -110,6 +110,7 @@ pub fn write(
     progress: &Progress,
     writer: &WriterState,
 ) -> std::io::Result<()> {
+    sim.assert_stress_current();
     let payload = bincode::serialize(&CheckpointRef {
         scenario,
         sim,

@@ -309,6 +309,7 @@ impl Observer for RunWriter {
 /// Elements as points: size, velocity, rotation, spin, displacement, the full
 /// stress tensor, mean and von Mises stress, material.
 pub fn write_elements(path: &Path, sim: &Simulation) -> std::io::Result<()> {
+    sim.assert_stress_current();
     let e = &sim.elements;
     let n = e.len();
     let points: Vec<[f64; 3]> = e.pos.iter().map(|p| p.to_array()).collect();

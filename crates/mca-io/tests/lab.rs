@@ -519,12 +519,10 @@ impl Observer for StressSeen {
     }
 }
 
-#[test]
-fn an_elastic_run_reads_current_stresses_between_its_lean_steps() {
-    // An elastic 3D compression: no law reads the stresses, so the steps
-    // between the history rows (every 5th) and frames are lean; the
-    // checkpoints (every 7th step) fall mostly between rows.
-    let text = format!(
+/// An elastic 3D compression of the small cylinder for 6 µs, with history
+/// rows every 5th step and 3 frames.
+fn elastic_compression() -> String {
+    format!(
         r#"[material]
 density = "2400 kg/m3"
 youngs_modulus = "30 GPa"
@@ -548,7 +546,15 @@ duration = "6 us"
 frames = 3
 history_every = 5
 "#
-    );
+    )
+}
+
+#[test]
+fn an_elastic_run_reads_current_stresses_between_its_lean_steps() {
+    // No law of it reads the stresses, so the steps between the history
+    // rows and frames are lean; the checkpoints (every 7th step) fall
+    // mostly between rows.
+    let text = elastic_compression();
     let built =
         build_with(&text, "test.toml", Options::default()).unwrap_or_else(|e| panic!("{e}"));
     let mut plan = built.plan.clone();
@@ -568,4 +574,16 @@ history_every = 5
     // the specimen in compression.
     assert!(plan.sim.stress_current());
     assert!(plan.sim.average_stress().0[2] < 0.0);
+}
+
+#[test]
+#[should_panic(expected = "the element stresses are out of date after a lean step")]
+fn a_frame_refuses_stresses_a_lean_step_left_out() {
+    let text = elastic_compression();
+    let built =
+        build_with(&text, "test.toml", Options::default()).unwrap_or_else(|e| panic!("{e}"));
+    let mut sim = built.plan.sim.clone();
+    sim.step_lean();
+    let dir = tempfile::tempdir().unwrap();
+    let _ = mca_io::output::write_elements(&dir.path().join("frame.vtu"), &sim);
 }
