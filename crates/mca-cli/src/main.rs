@@ -1122,10 +1122,11 @@ fn check(
     Ok(())
 }
 
-/// How many times an elastic step's time a step costs at most once the
+/// How many times the probe's step time a step costs at most once the
 /// specimen yields or cracks: the plasticity-and-fracture, kinetic and
 /// fragmenting cases of BENCHMARKS.md step at 0.5–0.7 of the elastic
-/// case's rate.
+/// case's rate in full steps (sessions 21–22; the elastic case's lean
+/// steps since are faster, but an inelastic probe takes full ones).
 const INELASTIC_COST: f64 = 2.0;
 
 /// A wall time of `seconds` for humans: in s (or ms) up to two minutes,

@@ -698,9 +698,10 @@ impl Sink<'_> {
 
 /// Add the terms of the pairs `qs` (column, pair) to the ends of each that
 /// are the range's (the Love terms only if `LOVE`), in pair order, carrying
-/// the run of the first end from the block before and returning it. No pair of a row with the same first
-/// end has that element as its second end, so holding its sums through the
-/// row gives them the same additions in the same order. A pair's
+/// the run of the first end from the block before and returning it. No
+/// pair of a row with the same first end has that element as its second
+/// end, so holding its sums through the row gives them the same additions
+/// in the same order. A pair's
 /// bonded-trace term is 0 unless it is a bond: adding it leaves the sum's
 /// bits (which start at +0 and so are never −0).
 #[inline(always)]

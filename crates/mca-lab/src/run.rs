@@ -314,6 +314,10 @@ impl Plan {
                 (k as f64 * self.n_steps as f64 / self.frames as f64).round() as u64
             }
         };
+        // Whether a history row is due at the end of step `k`, and frame
+        // `f` (the next one) by then.
+        let row_due = |k: u64| k.is_multiple_of(self.history_every) || k >= self.n_steps;
+        let frame_due = |f: u64, k: u64| f <= self.frames && frame_at(f) <= k;
         let mut stop_reason = "end of run".to_string();
         let can_break = self.sim.materials.iter().any(|m| m.fracture.is_some());
         let mut fault = None;
@@ -361,7 +365,7 @@ impl Plan {
                     });
                 }
             }
-            if step.is_multiple_of(self.history_every) || last {
+            if row_due(step) {
                 let row = self.row(&self.sim, gauge0);
                 if peak.is_none_or(|(s, _, _)| row.nominal_stress.abs() > s) {
                     peak = Some((row.nominal_stress.abs(), row.axial_strain, row.time));
@@ -403,7 +407,7 @@ impl Plan {
                 }
                 rows.push(row);
             }
-            while next_frame <= self.frames && frame_at(next_frame) <= step {
+            while frame_due(next_frame, step) {
                 obs.frame(&self.sim, next_frame)?;
                 next_frame += 1;
             }
@@ -416,11 +420,7 @@ impl Plan {
             // The stresses are read only where a history row or a frame is
             // due (or a checkpoint, which updates them): a lean step leaves
             // them out elsewhere, where no law needs them.
-            let next = step + 1;
-            let read = next.is_multiple_of(self.history_every)
-                || next >= self.n_steps
-                || (next_frame <= self.frames && frame_at(next_frame) <= next);
-            if read {
+            if row_due(step + 1) || frame_due(next_frame, step + 1) {
                 self.sim.step();
             } else {
                 self.sim.step_lean();
@@ -434,7 +434,6 @@ impl Plan {
             }
             if !self.sim.events.is_empty() {
                 if first_break.is_none() {
-                    self.sim.update_stress();
                     let row = self.row(&self.sim, gauge0);
                     first_break = Some((row.nominal_stress.abs(), row.axial_strain));
                 }
